@@ -1,0 +1,1 @@
+"""Thin command-line tools over the library: each parses arguments, calls the public API, and reports."""

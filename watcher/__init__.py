@@ -1,0 +1,1 @@
+"""The hot-folder daemon ``simdiff-watch``: folder layout, request schema, claims, status and result files."""
