@@ -1,0 +1,129 @@
+"""Physical plausibility of 22-joint motions: CLoSD's skeletal protocol (the one SimDiff reports) and GMD's skating.
+
+All in the HumanML3D frame (Y up, metres, 20 fps), on valid frames only, pooled over every frame of every motion:
+
+- ``penetration`` (mm): mean over frames of 1000 max(0, -(h_t + 0.005)), h_t = the lowest joint's height at t;
+- ``floating`` (mm): mean over frames of 1000 max(0, h_t - 0.005);
+- ``sliding`` (mm per frame): at each of the len-1 transitions t -> t+1, with c the lowest joint at t, the
+  horizontal (XZ) displacement of c in mm when c is within 5 mm of the floor at both t and t+1, else 0; mean over
+  transitions;
+- ``skating_ratio``: GMD's share of transitions where a foot (joints 10, 11) is below 0.05 m at t and t+1 while its
+  horizontal speed and that speed's centred 5-frame average (zero beyond the clip, as scipy's mode="constant")
+  both exceed 0.5 m/s; pooled over transitions (GMD averages per-clip ratios of equal-length clips, the same number
+  when lengths are equal).
+
+Floor convention. HumanML3D puts each clip's lowest joint (over all its frames) at height 0, so a ground-truth clip
+has zero penetration by construction and its floating (22.8 mm on the test set) is the joints' height above the
+sole. Generated motions live in that frame and are measured as they come (``floor="as_is"``). A simulated rollout
+stands on the simulator's floor with its joint centres above the sole, so its heights are not on that convention:
+pass ``floor="lowest_joint"`` to shift each clip by its own lowest joint first, as HumanML3D does, before comparing
+it with dataset or generated motions (and apply the same choice to every set in one comparison).
+"""
+from __future__ import annotations
+
+from typing import Sequence
+
+import numpy as np
+from scipy.ndimage import uniform_filter1d
+
+from simdiff.errors import InvalidMotionError
+from simdiff.skeleton import FPS, LEFT_FOOT, NUM_JOINTS, RIGHT_FOOT
+
+#: GMD's skating feet: the toe joints (10, 11), not the ankles.
+SKATING_FEET: tuple[int, int] = (LEFT_FOOT[1], RIGHT_FOOT[1])
+
+#: CLoSD's contact tolerance (m).
+CONTACT_TOLERANCE = 0.005
+#: GMD's skating thresholds: foot height (m), horizontal speed (m/s), averaging window (frames).
+SKATING_HEIGHT = 0.05
+SKATING_SPEED = 0.5
+SKATING_WINDOW = 5
+FLOORS: tuple[str, ...] = ("as_is", "lowest_joint")
+METRICS: tuple[str, ...] = ("penetration", "floating", "sliding", "skating_ratio")
+
+
+def physics_metrics(motions: Sequence[np.ndarray] | np.ndarray, lengths: Sequence[int] | None = None,
+                    floor: str = "as_is") -> dict:
+    """Pooled ``penetration``, ``floating``, ``sliding`` (mm), ``skating_ratio``, and ``per_clip`` (a list of dicts
+    with the same four keys plus ``frames``).
+
+    ``motions``: a list of (T_i, 22, 3) arrays, a padded (N, T, 22, 3) array, or one (T, 22, 3) clip; ``lengths``
+    gives each clip's valid frames (default: all). Every clip needs at least 2 valid frames.
+    """
+    clips = _valid_clips(motions, lengths)
+    if floor not in FLOORS:
+        raise InvalidMotionError(f"physics_metrics floor: expected one of {', '.join(FLOORS)}, got {floor!r}")
+    sums = dict.fromkeys(METRICS, 0.0)
+    frames = transitions = 0
+    per_clip = []
+    for joints in clips:
+        if floor == "lowest_joint":
+            joints = joints - np.array([0.0, joints[:, :, 1].min(), 0.0])
+        pen, flo, slide, skate = _frame_terms(joints)
+        per_clip.append({"penetration": float(pen.mean()), "floating": float(flo.mean()),
+                         "sliding": float(slide.mean()), "skating_ratio": float(skate.mean()),
+                         "frames": len(joints)})
+        sums["penetration"] += pen.sum()
+        sums["floating"] += flo.sum()
+        sums["sliding"] += slide.sum()
+        sums["skating_ratio"] += skate.sum()
+        frames += len(pen)
+        transitions += len(slide)
+    return {
+        "penetration": float(sums["penetration"] / frames),
+        "floating": float(sums["floating"] / frames),
+        "sliding": float(sums["sliding"] / transitions),
+        "skating_ratio": float(sums["skating_ratio"] / transitions),
+        "per_clip": per_clip,
+    }
+
+
+def _frame_terms(joints: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """Per-frame penetration and floating (T,), per-transition sliding (mm) and skating flags (T-1,)."""
+    y = joints[:, :, 1]
+    h = y.min(axis=1)
+    penetration = 1000.0 * np.maximum(0.0, -(h + CONTACT_TOLERANCE))
+    floating = 1000.0 * np.maximum(0.0, h - CONTACT_TOLERANCE)
+
+    t = np.arange(len(joints) - 1)
+    lowest = y[:-1].argmin(axis=1)  # the lowest joint at t, followed to t+1
+    in_contact = (y[t, lowest] <= CONTACT_TOLERANCE) & (y[t + 1, lowest] <= CONTACT_TOLERANCE)
+    step = joints[t + 1, lowest][:, [0, 2]] - joints[t, lowest][:, [0, 2]]
+    sliding = 1000.0 * np.linalg.norm(step, axis=1) * in_contact
+
+    feet = joints[:, list(SKATING_FEET)]  # (T, 2, 3)
+    speed = np.linalg.norm(np.diff(feet[:, :, [0, 2]], axis=0), axis=2) * FPS  # (T-1, 2)
+    speed_avg = uniform_filter1d(speed, size=SKATING_WINDOW, axis=0, mode="constant", origin=0)
+    low = feet[:, :, 1] < SKATING_HEIGHT
+    contact = low[:-1] & low[1:]
+    skating = (contact & (speed > SKATING_SPEED) & (speed_avg > SKATING_SPEED)).any(axis=1)
+    return penetration, floating, sliding, skating.astype(np.float64)
+
+
+def _valid_clips(motions, lengths) -> list[np.ndarray]:
+    """The valid part of every clip as float64 (T_i, 22, 3), with every shape and value checked."""
+    if isinstance(motions, np.ndarray) and motions.ndim == 3:
+        motions = motions[None]
+    if isinstance(motions, np.ndarray) and motions.ndim != 4:
+        raise InvalidMotionError(f"physics_metrics motions: expected (N,T,22,3), (T,22,3) or a list of (T,22,3) "
+                                 f"arrays, got an array of shape {motions.shape}")
+    clips = [np.asarray(m, dtype=np.float64) for m in motions]
+    if not clips:
+        raise InvalidMotionError("physics_metrics motions: got no motion")
+    if lengths is not None:
+        lengths = [int(n) for n in lengths]
+        if len(lengths) != len(clips):
+            raise InvalidMotionError(f"physics_metrics lengths: got {len(lengths)} lengths for {len(clips)} motions")
+    out = []
+    for i, clip in enumerate(clips):
+        if clip.ndim != 3 or clip.shape[1:] != (NUM_JOINTS, 3):
+            raise InvalidMotionError(f"physics_metrics motions[{i}]: expected shape (T, 22, 3), got {clip.shape}")
+        n = len(clip) if lengths is None else lengths[i]
+        if not 2 <= n <= len(clip):
+            raise InvalidMotionError(
+                f"physics_metrics lengths[{i}]: expected 2..{len(clip)} valid frames (the array's length), got {n}")
+        clip = clip[:n]
+        if not np.isfinite(clip).all():
+            raise InvalidMotionError(f"physics_metrics motions[{i}]: non-finite joint positions (NaN or inf)")
+        out.append(clip)
+    return out

@@ -1,0 +1,156 @@
+"""simdiff.evaluation.physics_metrics: hand-computed cases, a naive per-frame reference, and the real clips."""
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from conftest import shared_path
+from simdiff.errors import InvalidMotionError
+from simdiff.evaluation import physics_metrics
+
+LEFT_TOE = 10
+
+
+def clip(frames: int) -> np.ndarray:
+    """Every joint 1 m up except what a test moves."""
+    joints = np.zeros((frames, 22, 3))
+    joints[:, :, 1] = 1.0
+    return joints
+
+
+def contact_clip() -> np.ndarray:
+    """3 frames; the left toe is the lowest joint: heights -10, 2, 20 mm; it moves 5 mm, then 97 mm."""
+    j = clip(3)
+    j[:, LEFT_TOE, 1] = [-0.010, 0.002, 0.020]
+    j[:, LEFT_TOE, 0] = [0.0, 0.003, 0.1]
+    j[:, LEFT_TOE, 2] = [0.0, 0.004, 0.0]
+    return j
+
+
+def skating_clip() -> np.ndarray:
+    """10 frames; the left toe 10 mm up, sliding at 0.6 m/s: skating only where the 5-frame average, zero beyond the
+    clip, also exceeds 0.5 m/s: 0.36, 0.48, 0.6 x5, 0.48, 0.36 -> 5 of 9 transitions."""
+    j = clip(10)
+    j[:, LEFT_TOE, 1] = 0.010
+    j[:, LEFT_TOE, 0] = 0.6 / 20 * np.arange(10)
+    return j
+
+
+def test_hand_computed_contact_clip():
+    m = physics_metrics([contact_clip()])
+    # h = -10, 2, 20 mm: penetration 5, 0, 0; floating 0, 0, 15; sliding 5 mm (both in contact) then 0.
+    assert m["penetration"] == pytest.approx(5 / 3)
+    assert m["floating"] == pytest.approx(5.0)
+    assert m["sliding"] == pytest.approx(2.5)
+    # toe speeds 0.1 and 1.94 m/s, but their 5-frame averages are 0.41: no skating.
+    assert m["skating_ratio"] == 0.0
+    assert m["per_clip"][0]["frames"] == 3
+
+
+def test_hand_computed_skating_clip():
+    m = physics_metrics(skating_clip())  # one (T, 22, 3) clip
+    assert m["skating_ratio"] == pytest.approx(5 / 9)
+    assert m["sliding"] == 0.0  # the lowest joint is 10 mm up: above the 5 mm tolerance
+    assert m["floating"] == pytest.approx(5.0)
+    assert m["penetration"] == 0.0
+
+
+def test_pooled_over_all_frames_of_a_padded_batch_with_lengths():
+    padded = np.full((2, 10, 22, 3), np.nan)  # padding is never read
+    padded[0, :3] = contact_clip()
+    padded[1] = skating_clip()
+    m = physics_metrics(padded, lengths=[3, 10])
+    assert m["penetration"] == pytest.approx(5 / 13)
+    assert m["floating"] == pytest.approx((15 + 50) / 13)
+    assert m["sliding"] == pytest.approx(5 / 11)  # 2 + 9 transitions
+    assert m["skating_ratio"] == pytest.approx(5 / 11)
+    assert [c["frames"] for c in m["per_clip"]] == [3, 10]
+    assert m["per_clip"][1]["skating_ratio"] == pytest.approx(5 / 9)
+    assert physics_metrics([contact_clip(), skating_clip()]) == m  # a list gives the same
+
+
+def test_lowest_joint_floor_shifts_each_clip_by_its_lowest_joint():
+    m = physics_metrics([contact_clip()], floor="lowest_joint")
+    # heights become 0, 12, 30 mm: no penetration; floating 0, 7, 25.
+    assert m["penetration"] == 0.0
+    assert m["floating"] == pytest.approx(32 / 3)
+
+
+@pytest.mark.parametrize("motions, lengths, match", [
+    (np.zeros((4, 21, 3)), None, "shape"),
+    ([np.zeros((4, 22, 3)), np.zeros((4, 22))], None, r"motions\[1\]"),
+    (np.zeros((2, 4, 22, 3)), [4], "2 motions"),
+    (np.zeros((2, 4, 22, 3)), [4, 1], r"lengths\[1\]"),
+    (np.zeros((1, 4, 22, 3)), [5], r"lengths\[0\]"),
+    (np.full((3, 22, 3), np.nan), None, "non-finite"),
+    ([], None, "no motion"),
+])
+def test_bad_input_is_refused_naming_the_field(motions, lengths, match):
+    with pytest.raises(InvalidMotionError, match=match):
+        physics_metrics(motions, lengths)
+
+
+def test_unknown_floor_lists_the_choices():
+    with pytest.raises(InvalidMotionError, match="as_is, lowest_joint"):
+        physics_metrics([contact_clip()], floor="sim")
+
+
+# --- real clips against a naive per-frame reference -----------------------------------------------------------
+
+
+def naive(joints: np.ndarray) -> dict:
+    """The protocol written as plain loops, frame by frame."""
+    T, tol = len(joints), 0.005
+    pen = flo = slide = 0.0
+    for t in range(T):
+        h = min(joints[t, j, 1] for j in range(22))
+        pen += 1000 * max(0.0, -(h + tol))
+        flo += 1000 * max(0.0, h - tol)
+    for t in range(T - 1):
+        c = min(range(22), key=lambda j: joints[t, j, 1])
+        if joints[t, c, 1] <= tol and joints[t + 1, c, 1] <= tol:
+            slide += 1000 * math.hypot(*(joints[t + 1, c, [0, 2]] - joints[t, c, [0, 2]]))
+    skating = 0
+    speeds = {f: [20 * math.hypot(*(joints[t + 1, f, [0, 2]] - joints[t, f, [0, 2]])) for t in range(T - 1)]
+              for f in (10, 11)}
+    for t in range(T - 1):
+        any_foot = False
+        for f in (10, 11):
+            window = [speeds[f][k] if 0 <= k < T - 1 else 0.0 for k in range(t - 2, t + 3)]
+            contact = joints[t, f, 1] < 0.05 and joints[t + 1, f, 1] < 0.05
+            any_foot |= contact and speeds[f][t] > 0.5 and sum(window) / 5 > 0.5
+        skating += any_foot
+    return {"penetration": pen / T, "floating": flo / T, "sliding": slide / (T - 1), "skating_ratio": skating / (T - 1)}
+
+
+def load_real_clips() -> list[np.ndarray]:
+    folder = shared_path("mocap", "joints22")
+    return [np.load(p) for p in sorted(folder.glob("*.npy"))]
+
+
+def test_real_clips_match_the_naive_reference_and_pool_by_frames():
+    clips = load_real_clips()
+    assert len(clips) == 7
+    m = physics_metrics(clips)
+    for c, per in zip(clips, m["per_clip"]):
+        ref = naive(c.astype(np.float64))
+        for key, value in ref.items():
+            assert per[key] == pytest.approx(value, rel=1e-9, abs=1e-12), key
+    frames = np.array([c["frames"] for c in m["per_clip"]])
+    for key, weights in (("penetration", frames), ("floating", frames), ("sliding", frames - 1),
+                         ("skating_ratio", frames - 1)):
+        per = np.array([c[key] for c in m["per_clip"]])
+        assert m[key] == pytest.approx(float((per * weights).sum() / weights.sum()), rel=1e-12)
+    # These clips are not on HumanML3D's floor (the walk 02_01 dips 32 mm below it): the floor option puts them there.
+    assert m["per_clip"][0]["penetration"] > 0
+    assert physics_metrics(clips, floor="lowest_joint")["penetration"] == 0.0
+
+
+def test_humanml3d_clip_is_on_the_dataset_floor_already():
+    joints = np.load(shared_path("humanml3d", "new_joints", "012314.npy"))
+    as_is = physics_metrics([joints])
+    assert as_is["penetration"] == 0.0 and as_is["floating"] > 0
+    shifted = physics_metrics([joints], floor="lowest_joint")
+    assert {k: shifted[k] for k in ("floating", "sliding")} == {k: as_is[k] for k in ("floating", "sliding")}
