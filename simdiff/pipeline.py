@@ -1,0 +1,266 @@
+"""One request, start to finish: generate -> (verify in MuJoCo) -> export -> result. The single code path behind the
+hot-folder daemon (``simdiff-watch``) and the batch CLI (``simdiff-export``).
+
+``Request`` is built once at the boundary (``watcher.schema.parse_request`` validates the JSON and fills the
+defaults) and trusted here. Importing this module is cheap and torch-free: the watcher imports it, and the model,
+the simulator and the exporters load on the first ``run``.
+"""
+from __future__ import annotations
+
+import dataclasses
+import hashlib
+import importlib.metadata
+import logging
+import platform
+import time
+from pathlib import Path
+from typing import Any, Callable, Mapping, Sequence
+
+import numpy as np
+
+from simdiff.atomic_file import write_json_atomic
+from simdiff.errors import ExportError
+from simdiff.skeleton import FPS
+
+log = logging.getLogger(__name__)
+
+#: ``progress(stage, step, total)``: stage is "generate", "verify" or "export"; step counts up to total.
+Progress = Callable[[str, int, int], None]
+
+FORMATS = ("usd", "usdc", "usdz", "bvh", "npz", "preview")
+#: File suffix written for each format.
+SUFFIXES = {"usd": ".usda", "usdc": ".usdc", "usdz": ".usdz", "bvh": ".bvh", "npz": ".npz", "preview": ".gif"}
+RESULT_NAME = "result.json"
+RESULT_FORMAT_VERSION = 1
+
+
+@dataclasses.dataclass(frozen=True)
+class Request:
+    """A validated request with every default filled in (see docs/hot-folder.md for the fields)."""
+
+    prompt: str
+    name: str
+    gravity: float = -9.81
+    wind: tuple[float, float] = (0.0, 0.0)
+    alpha: float | None = None
+    frames: int = 120
+    seed: int = 0
+    num_samples: int = 1
+    sampler: str = "ddim50"
+    guidance: float = 2.5
+    verify: bool = True
+    export_simulated: bool = False
+    formats: tuple[str, ...] = ("usd", "bvh", "npz")
+    fps: int | None = None
+    up_axis: str = "Y"
+    units: str = "m"
+    model: str | None = None
+    overwrite: bool = False
+    schema_version: int = 1
+
+    @property
+    def seconds(self) -> float:
+        return self.frames / FPS
+
+    def to_dict(self) -> dict[str, Any]:
+        """The effective request as JSON (echoed into result.json)."""
+        out = dataclasses.asdict(self)
+        out["wind"] = list(self.wind)
+        out["formats"] = list(self.formats)
+        out["seconds"] = self.seconds
+        return out
+
+
+def output_stem(request: Request, sample: int, simulated: bool = False) -> str:
+    """``<name>``, ``<name>_<k>`` when several samples, plus ``_sim`` for the simulated motion."""
+    stem = request.name if request.num_samples == 1 else f"{request.name}_{sample}"
+    return f"{stem}_sim" if simulated else stem
+
+
+def file_digest(path: Path) -> dict[str, Any]:
+    """Size and sha256 of a written file, for result.json."""
+    h = hashlib.sha256()
+    with open(path, "rb") as fh:
+        for block in iter(lambda: fh.read(1 << 20), b""):
+            h.update(block)
+    return {"bytes": path.stat().st_size, "sha256": h.hexdigest()}
+
+
+def versions() -> dict[str, str]:
+    """Versions of what produced a result (read from package metadata: no import of torch here)."""
+    out = {"python": platform.python_version()}
+    for dist in ("simdiff", "torch", "numpy", "mujoco", "usd-core", "watchdog"):
+        try:
+            out[dist] = importlib.metadata.version(dist)
+        except importlib.metadata.PackageNotFoundError:
+            pass
+    return out
+
+
+def write_result(out_dir: Path, result: Mapping[str, Any]) -> Path:
+    """Write ``result.json`` atomically; callers write it last, as the job's commit marker."""
+    path = Path(out_dir) / RESULT_NAME
+    write_json_atomic(path, _jsonable(result))
+    return path
+
+
+def warm_up(model: str | None = None, models_dir: Path | None = None) -> None:
+    """Load the model once so the first job does not pay for it (the model cache keeps it warm)."""
+    from simdiff import generation
+
+    generation.load_model(resolve_model(model, models_dir))
+
+
+def resolve_model(model: str | None, models_dir: Path | None = None) -> str | Path | None:
+    """A request's model name -> what ``load_model`` takes; the name is looked up, never used as a path."""
+    if model is None:
+        return None
+    from simdiff import generation
+    from simdiff.errors import ConfigError
+
+    available = generation.available_models(models_dir)
+    if model not in available:
+        where = "the bundled models" + (f" and {models_dir}" if models_dir else "")
+        raise ConfigError(f"request.model: unknown model {model!r}; {where} offer: {', '.join(sorted(available)) or 'none'}")
+    return available[model]
+
+
+def run(request: Request, out_dir: Path, progress: Progress | None = None, *,
+        models_dir: Path | None = None) -> dict[str, Any]:
+    """Generate, optionally verify, and export ``request`` into ``out_dir``; return the result (not yet written).
+
+    Output files are ``<name>[_<k>][_sim].<suffix>`` directly in ``out_dir``. The result lists each with its size
+    and sha256, plus per-sample metrics and verification, timings and versions, and the request echoed.
+    """
+    progress = progress or (lambda stage, step, total: None)
+    out_dir = Path(out_dir)
+    out_dir.mkdir(parents=True, exist_ok=True)
+    timings: dict[str, float] = {}
+    start = time.perf_counter()
+
+    from simdiff.generation import generate
+
+    progress("generate", 0, 1)
+    t0 = time.perf_counter()
+    motions = generate(
+        request.prompt, gravity=request.gravity, wind=tuple(request.wind), alpha=request.alpha,
+        seconds=request.seconds, seed=request.seed, num_samples=request.num_samples, sampler=request.sampler,
+        guidance=request.guidance, model=resolve_model(request.model, models_dir),
+        progress=lambda step, total: progress("generate", step, total),
+    )
+    timings["generate_s"] = time.perf_counter() - t0
+
+    samples: list[dict[str, Any]] = []
+    simulated: list[Any] = []
+    t0 = time.perf_counter()
+    if request.verify:
+        samples, simulated = _verify(request, motions, progress)
+    else:
+        samples = [_sample_info(k, m) for k, m in enumerate(motions)]
+    timings["verify_s"] = time.perf_counter() - t0
+
+    t0 = time.perf_counter()
+    jobs = [(k, m, False) for k, m in enumerate(motions)]
+    if request.export_simulated:
+        jobs += [(k, m, True) for k, m in enumerate(simulated)]
+    outputs: list[dict[str, Any]] = []
+    total = len(jobs) * len(request.formats)
+    for k, motion, is_sim in jobs:
+        for fmt in request.formats:
+            path = out_dir / (output_stem(request, k, is_sim) + SUFFIXES[fmt])
+            _export(fmt, motion, path, request)
+            outputs.append({"path": path.name, "format": fmt, "sample": k,
+                            "motion": "simulated" if is_sim else "generated", **file_digest(path)})
+            progress("export", len(outputs), total)
+    timings["export_s"] = time.perf_counter() - t0
+    timings["total_s"] = time.perf_counter() - start
+
+    metrics = None
+    if request.verify:
+        metrics = {key: float(np.mean([s["metrics"][key] for s in samples]))
+                   for key in samples[0]["metrics"] if key != "per_clip"}
+    return {
+        "result_version": RESULT_FORMAT_VERSION,
+        "status": "done",
+        "request": request.to_dict(),
+        "outputs": outputs,
+        "samples": samples,
+        "metrics": metrics,
+        "verification": _verification_summary(samples) if request.verify else None,
+        "timings": timings,
+        "versions": versions(),
+    }
+
+
+def _sample_info(index: int, motion: Any) -> dict[str, Any]:
+    return {"index": index, "frames": motion.num_frames, "seed": motion.seed, "meta": dict(motion.meta)}
+
+
+def _verify(request: Request, motions: Sequence[Any], progress: Progress) -> tuple[list[dict], list[Any]]:
+    """Project each motion in MuJoCo under the request's environment; physics metrics of motion and replay."""
+    from simdiff import physics
+    from simdiff.evaluation import physics_metrics
+
+    env = physics.Environment(gravity=request.gravity, wind=tuple(request.wind))
+    samples, simulated = [], []
+    for k, motion in enumerate(motions):
+        progress("verify", k, len(motions))
+        projection = physics.project(motion.joints, env, seed=request.seed + k)
+        report = projection.to_dict()
+        report.pop("joints", None)  # the simulated motion is an output file, not a JSON array
+        sim_motion = motion.replace(joints=projection.joints, features=None, rotations=None, root=None,
+                                    meta={**motion.meta, "simulated": True})
+        simulated.append(sim_motion)
+        info = _sample_info(k, motion)
+        info["metrics"] = _plain_metrics(physics_metrics([np.asarray(motion.joints)]))
+        info["simulated_metrics"] = _plain_metrics(physics_metrics([np.asarray(projection.joints)]))
+        info["verification"] = report
+        samples.append(info)
+    progress("verify", len(motions), len(motions))
+    return samples, simulated
+
+
+def _plain_metrics(metrics: Mapping[str, Any]) -> dict[str, Any]:
+    return {k: v for k, v in _jsonable(metrics).items() if k != "per_clip"}
+
+
+def _verification_summary(samples: Sequence[Mapping[str, Any]]) -> dict[str, Any]:
+    reports = [s["verification"] for s in samples]
+    return {
+        "success": all(bool(r.get("success")) for r in reports),
+        "tracked": all(bool(r.get("tracked")) for r in reports),
+        "success_rate": float(np.mean([bool(r.get("success")) for r in reports])),
+        "tracked_rate": float(np.mean([bool(r.get("tracked")) for r in reports])),
+    }
+
+
+def _export(fmt: str, motion: Any, path: Path, request: Request) -> None:
+    import exporters
+
+    if fmt not in FORMATS:
+        raise ExportError(f"request.formats: unknown format {fmt!r}; expected one of {', '.join(FORMATS)}")
+    if fmt in ("usd", "usdc", "usdz"):
+        exporters.write_usd(motion, path, fps=request.fps, up_axis=request.up_axis, units=request.units)
+    elif fmt == "bvh":
+        exporters.write_bvh(motion, path, fps=request.fps, up_axis=request.up_axis, units=request.units)
+    elif fmt == "npz":
+        exporters.write_npz(motion, path)
+    else:
+        exporters.write_preview(motion, path)
+
+
+def _jsonable(obj: Any) -> Any:
+    """numpy scalars/arrays, tuples and Paths -> plain JSON values (recursively)."""
+    if isinstance(obj, Mapping):
+        return {str(k): _jsonable(v) for k, v in obj.items()}
+    if isinstance(obj, (list, tuple)):
+        return [_jsonable(v) for v in obj]
+    if isinstance(obj, np.ndarray):
+        return obj.tolist()
+    if isinstance(obj, np.generic):
+        return obj.item()
+    if isinstance(obj, Path):
+        return str(obj)
+    if isinstance(obj, float) and not np.isfinite(obj):
+        return None
+    return obj

@@ -1,0 +1,144 @@
+"""The request schema (``request_schema.json``, JSON Schema 2020-12, versioned) and the one boundary that turns
+request bytes into a frozen ``simdiff.pipeline.Request``.
+
+Validation reports every problem at once, each with its JSON path (``$.wind[1]``), so a producer fixes a file
+in one round trip. Parsing is defensive: the bytes are capped, NaN/Infinity and duplicate keys are refused, and
+absurd nesting or number literals fail as parse errors instead of exhausting the daemon.
+"""
+from __future__ import annotations
+
+import functools
+import json
+import re
+from importlib import resources
+from typing import Any
+
+import jsonschema
+
+from simdiff.errors import ConfigError
+from simdiff.pipeline import Request
+from simdiff.skeleton import FPS
+
+SCHEMA_VERSION = 1
+#: A request is a few hundred bytes; anything near this is not a request.
+MAX_REQUEST_BYTES = 64 * 1024
+NAME_RE = re.compile(r"^(?!\.)(?!.*\.\.)[A-Za-z0-9._-]{1,64}$")
+
+
+class RequestError(ConfigError):
+    """A request file that cannot be run. ``errors`` lists ``{"path", "message"}`` for each problem found."""
+
+    def __init__(self, message: str, errors: list[dict[str, str]] | None = None, stage: str = "schema"):
+        self.errors = errors or [{"path": "$", "message": message}]
+        self.stage = stage
+        super().__init__(message)
+
+
+class ParseError(RequestError):
+    """The bytes are not (yet) a JSON object: the daemon waits ``--settle`` seconds before failing these."""
+
+    def __init__(self, message: str):
+        super().__init__(message, stage="parse")
+
+
+@functools.cache
+def schema() -> dict[str, Any]:
+    """The request schema as a dict (the JSON file shipped inside the watcher package)."""
+    text = resources.files("watcher").joinpath("request_schema.json").read_text(encoding="utf-8")
+    return json.loads(text)
+
+
+@functools.cache
+def _validator() -> jsonschema.protocols.Validator:
+    cls = jsonschema.validators.validator_for(schema())
+    cls.check_schema(schema())
+    return cls(schema())
+
+
+def defaults() -> dict[str, Any]:
+    """Every field's default, from the schema (what docs/hot-folder.md lists)."""
+    return {k: v["default"] for k, v in schema()["properties"].items() if "default" in v}
+
+
+def _reject_constant(token: str) -> float:
+    raise ValueError(f"{token} is not a JSON number")
+
+
+def _unique_keys(pairs: list[tuple[str, Any]]) -> dict[str, Any]:
+    out: dict[str, Any] = {}
+    for key, value in pairs:
+        if key in out:
+            raise ValueError(f"duplicate key {key!r}")
+        out[key] = value
+    return out
+
+
+def parse_json(data: bytes) -> Any:
+    """Strict JSON from request bytes, or ``ParseError`` saying why not."""
+    if len(data) > MAX_REQUEST_BYTES:
+        raise ParseError(f"request is {len(data)} bytes; at most {MAX_REQUEST_BYTES} are accepted")
+    if not data.strip():
+        raise ParseError("request file is empty")
+    try:
+        text = data.decode("utf-8-sig")
+    except UnicodeDecodeError as exc:
+        raise ParseError(f"request is not UTF-8 text: {exc}") from None
+    try:
+        return json.loads(text, parse_constant=_reject_constant, object_pairs_hook=_unique_keys)
+    except RecursionError:
+        raise ParseError("request JSON is nested too deeply") from None
+    except ValueError as exc:  # JSONDecodeError, duplicate keys, NaN, over-long integer literals
+        raise ParseError(f"request is not valid JSON: {exc}") from None
+
+
+def _path(error: jsonschema.ValidationError) -> str:
+    return error.json_path
+
+
+def _message(error: jsonschema.ValidationError) -> str:
+    if error.validator == "not" and not error.path:
+        return "give seconds or frames, not both"
+    if error.validator == "additionalProperties":
+        allowed = ", ".join(sorted(schema()["properties"]))
+        return f"{error.message}; allowed fields: {allowed}"
+    if error.validator == "pattern" and error.path and error.path[-1] in ("name", "model"):
+        return (f"{error.instance!r} is not a valid {error.path[-1]}: 1-64 letters, digits, '.', '_' or '-', "
+                "no leading dot, no '..' (a name, never a path)")
+    if error.validator == "pattern" and list(error.path) == ["sampler"]:
+        return f"{error.instance!r} is not a sampler: expected ddim50, ddpm1000, ddim:<spec> or ddpm:<spec> (spec: step counts like 25 or 10,10,5)"
+    return error.message
+
+
+def validate(obj: Any) -> list[dict[str, str]]:
+    """Every schema error of a decoded request, sorted by JSON path (empty when valid)."""
+    if not isinstance(obj, dict):
+        return [{"path": "$", "message": f"a request is a JSON object, got {type(obj).__name__}"}]
+    errors = [{"path": _path(e), "message": _message(e)} for e in _validator().iter_errors(obj)]
+    if obj.get("export_simulated") and obj.get("verify") is False:
+        errors.append({"path": "$.export_simulated", "message": "export_simulated needs verify: true"})
+    return sorted(errors, key=lambda e: e["path"])
+
+
+def build_request(obj: dict[str, Any], job_id: str) -> Request:
+    """A validated request dict -> ``Request`` with defaults filled; ``name`` defaults to the job id."""
+    errors = validate(obj)
+    if isinstance(obj, dict) and "name" not in obj and not NAME_RE.match(job_id):
+        errors.append({"path": "$.name", "message": f"no name given and the job id {job_id!r} is not a valid name "
+                       "(1-64 of A-Z a-z 0-9 . _ -, no leading dot, no '..'); add a name or rename the file"})
+    if errors:
+        summary = "; ".join(f"{e['path']}: {e['message']}" for e in errors)
+        raise RequestError(f"request {job_id!r} has {len(errors)} error(s): {summary}", errors)
+    d = {**defaults(), "name": job_id, **obj}
+    frames = int(d["frames"]) if "frames" in obj else int(round(float(d["seconds"]) * FPS))
+    return Request(
+        prompt=d["prompt"], name=d["name"], gravity=float(d["gravity"]), wind=(float(d["wind"][0]), float(d["wind"][1])),
+        alpha=None if d["alpha"] is None else float(d["alpha"]), frames=max(2, frames), seed=int(d["seed"]),
+        num_samples=int(d["num_samples"]), sampler=d["sampler"], guidance=float(d["guidance"]), verify=d["verify"],
+        export_simulated=d["export_simulated"], formats=tuple(d["formats"]), fps=d["fps"], up_axis=d["up_axis"],
+        units=d["units"], model=d["model"], overwrite=d["overwrite"], schema_version=d["schema_version"],
+    )
+
+
+def parse_request(data: bytes, job_id: str) -> Request:
+    """Request bytes -> ``Request``; ``ParseError`` when not JSON, ``RequestError`` listing every schema error."""
+    return build_request(parse_json(data), job_id)
