@@ -1,0 +1,217 @@
+"""``simdiff.generate``: a prompt plus gravity and wind -> a list of :class:`simdiff.Motion`.
+
+    >>> import simdiff
+    >>> [motion] = simdiff.generate("a person jumps forward", gravity=-1.62, seconds=4.0, seed=1)
+    >>> motion.joints.shape
+    (80, 22, 3)
+
+Models: ``model=None`` is the bundled default; a name from :func:`available_models`; a path to a checkpoint file
+(SimDiff full or adapter-only, or an official MDM file, which needs ``stats_dir`` and a CLIP folder), or a folder
+holding ``model.pt``; or a :class:`LoadedModel`. Loading is cached per path.
+
+Determinism: the seed fixes the initial noise and every sampler draw, and the physics parameters never consume
+randomness, so two calls that differ only in gravity or wind start from the same noise.
+"""
+from __future__ import annotations
+
+import dataclasses
+import functools
+import logging
+import math
+import os
+import threading
+import time
+from pathlib import Path
+from typing import Any, Callable, Sequence
+
+import numpy as np
+import torch
+
+from simdiff.errors import ConfigError, InvalidEnvironmentError, MissingAssetError
+from simdiff.motion_value import Motion
+from simdiff.skeleton import FPS, MAX_FRAMES
+
+log = logging.getLogger(__name__)
+
+#: Folder of the bundled checkpoints, one sub-folder per model.
+MODELS_DIR = Path(__file__).resolve().parent / "assets" / "models"
+#: The model ``model=None`` means.
+DEFAULT_MODEL = "simdiff-small-provisional"
+#: File name of the checkpoint inside a model folder (its config JSON is ``model.json``).
+MODEL_FILE = "model.pt"
+DEFAULT_SECONDS = 6.0  # MDM's default motion length
+
+
+@dataclasses.dataclass(eq=False)
+class LoadedModel:
+    """A checkpoint ready to sample: network, stats, schedule; the text encoder loads on first use."""
+
+    name: str
+    checkpoint: Any  # simdiff.model.Checkpoint (typed loosely so importing this module stays torch-light)
+    text_encoder_path: str | None = None
+    _text_encoder: Any = dataclasses.field(default=None, repr=False)
+    _lock: threading.Lock = dataclasses.field(default_factory=threading.Lock, repr=False)
+
+    @property
+    def default_alpha(self) -> float:
+        return self.checkpoint.model.default_alpha
+
+    @property
+    def has_adapters(self) -> bool:
+        return self.checkpoint.model.adapters is not None
+
+    @property
+    def provisional(self) -> bool:
+        return bool(self.checkpoint.meta.get("provisional", False))
+
+    @property
+    def text_encoder(self):
+        """The encoder the checkpoint was trained with (CLIP needs a local folder: MissingAssetError otherwise)."""
+        with self._lock:
+            if self._text_encoder is None:
+                from simdiff.text import load_text_encoder
+
+                self._text_encoder = load_text_encoder(self.checkpoint.text_encoder, self.text_encoder_path)
+            return self._text_encoder
+
+
+def available_models(models_dir: str | os.PathLike | None = None) -> dict[str, Path]:
+    """Model names -> checkpoint files (``<models_dir>/<name>/model.pt``), sorted by name."""
+    root = Path(models_dir) if models_dir is not None else MODELS_DIR
+    if not root.is_dir():
+        return {}
+    return {d.name: d / MODEL_FILE for d in sorted(root.iterdir()) if (d / MODEL_FILE).is_file()}
+
+
+def _resolve(name_or_path: str | os.PathLike | None) -> tuple[str, Path]:
+    if name_or_path is None:
+        name_or_path = DEFAULT_MODEL
+    models = available_models()
+    if isinstance(name_or_path, str) and name_or_path in models:
+        return name_or_path, models[name_or_path]
+    path = Path(name_or_path)
+    if path.is_dir():
+        path = path / MODEL_FILE
+    if not path.is_file():
+        raise MissingAssetError(f"model: {str(name_or_path)!r} is neither a bundled model "
+                                f"({', '.join(models) or 'none installed'}) nor an existing checkpoint file")
+    return (path.parent.name if path.name == MODEL_FILE else path.stem), path.resolve()
+
+
+def load_model(name_or_path: str | os.PathLike | None = None, *, stats_dir: str | os.PathLike | None = None,
+               text_encoder_path: str | os.PathLike | None = None) -> LoadedModel:
+    """Load (once; cached per file) a model by bundled name or checkpoint path; None = the default model.
+
+    stats_dir: folder with Mean.npy/Std.npy for a checkpoint that carries no stats (an official MDM file).
+    text_encoder_path: the local CLIP ViT-B/32 folder for CLIP-conditioned checkpoints.
+    """
+    name, path = _resolve(name_or_path)
+    return _load_cached(name, str(path), None if stats_dir is None else str(Path(stats_dir).resolve()),
+                        None if text_encoder_path is None else str(text_encoder_path))
+
+
+@functools.lru_cache(maxsize=8)
+def _load_cached(name: str, path: str, stats_dir: str | None, text_encoder_path: str | None) -> LoadedModel:
+    from simdiff.model.checkpoint import load_checkpoint
+
+    ckpt = load_checkpoint(path)
+    if stats_dir is not None:
+        from simdiff.data.folder import load_stats_files
+
+        mean, std = load_stats_files(Path(stats_dir))
+        ckpt = dataclasses.replace(ckpt, mean=mean, std=std)
+    if ckpt.mean is None:
+        raise MissingAssetError(f"model: {path} carries no normalisation stats; pass stats_dir= a folder with the "
+                                "Mean.npy and Std.npy it was trained with (HumanML3D's for an official MDM file)")
+    log.info("loaded model %s from %s (%s, text encoder %s)", name, path, ckpt.kind, ckpt.text_encoder)
+    return LoadedModel(name, ckpt, text_encoder_path)
+
+
+def seconds_to_frames(seconds: Any) -> int:
+    """round(seconds * 20) frames, 2..196 (9.8 s), or a ConfigError naming ``seconds``."""
+    if isinstance(seconds, bool) or not isinstance(seconds, (int, float)) or not math.isfinite(seconds):
+        raise ConfigError(f"seconds: expected a finite number, got {seconds!r}")
+    frames = round(seconds * FPS)
+    if frames < 2 or frames > MAX_FRAMES:
+        raise ConfigError(f"seconds: {seconds!r} s gives {frames} frames at {FPS} fps; expected 2..{MAX_FRAMES} "
+                          f"frames ({2 / FPS:g} s to {MAX_FRAMES / FPS:g} s)")
+    return frames
+
+
+def _check_physics(gravity: Any, wind: Any) -> tuple[float, tuple[float, float]]:
+    if isinstance(gravity, bool) or not isinstance(gravity, (int, float, np.floating, np.integer)) \
+            or not math.isfinite(gravity):
+        raise InvalidEnvironmentError(f"gravity: expected a finite number (m/s^2, negative pulls down), got {gravity!r}")
+    try:
+        w = tuple(float(v) for v in wind)
+    except (TypeError, ValueError):
+        w = ()
+    if len(w) != 2 or not all(math.isfinite(v) for v in w) or any(isinstance(v, bool) for v in wind):
+        raise InvalidEnvironmentError(f"wind: expected two finite numbers (w_x, w_y) in N, got {wind!r}")
+    return float(gravity), (w[0], w[1])
+
+
+def _check_count(value: Any, field: str, minimum: int) -> int:
+    if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or value < minimum:
+        raise ConfigError(f"{field}: expected an integer >= {minimum}, got {value!r}")
+    return int(value)
+
+
+def generate(prompt: str, gravity: float = -9.81, wind: Sequence[float] = (0.0, 0.0), alpha: float | None = None,
+             seconds: float = DEFAULT_SECONDS, seed: int = 0, num_samples: int = 1, sampler: str = "ddim50",
+             guidance: float = 2.5, model: str | os.PathLike | LoadedModel | None = None,
+             progress: Callable[[int, int], Any] | None = None, *, precision: str = "fp32") -> list[Motion]:
+    """Sample ``num_samples`` motions for ``prompt`` under gravity g_z and wind (w_x, w_y).
+
+    alpha: adapter scale (None = the checkpoint's default; 0 = the backbone alone). seconds: round(s * 20)
+    frames, at most 196. sampler: "ddim50" (the paper's DDIM-50), "ddpm1000", "ddim:<spec>" or "ddpm:<spec>".
+    guidance: classifier-free guidance scale (2.5 as in MDM and the paper). progress(step, total) after each step.
+    Each Motion carries joints (via the HumanML3D representation), the de-normalised 263-d features, fps 20,
+    and the request's text, gravity, wind, alpha and seed; ``meta`` names the model, sampler and sample index.
+    """
+    from simdiff.diffusion import make_sampler, parse_sampler_name, sample
+    from simdiff.model.config import check_alpha
+    from simdiff.motion import features_to_joints
+    from simdiff.text import check_prompt
+
+    prompt = check_prompt(prompt)
+    g, w = _check_physics(gravity, wind)
+    frames = seconds_to_frames(seconds)
+    seed = _check_count(seed, "seed", 0)
+    num_samples = _check_count(num_samples, "num_samples", 1)
+    if isinstance(guidance, bool) or not isinstance(guidance, (int, float)) or not math.isfinite(guidance):
+        raise ConfigError(f"guidance: expected a finite number, got {guidance!r}")
+    parse_sampler_name(sampler)  # a bad name fails before any model is loaded
+    loaded = model if isinstance(model, LoadedModel) else load_model(model)
+    ckpt = loaded.checkpoint
+    alpha_used = loaded.default_alpha if alpha is None else check_alpha(alpha)
+    if not loaded.has_adapters and alpha_used != 0.0:
+        if alpha is not None:
+            raise ConfigError(f"alpha: {loaded.name} is a backbone-only model (no adapters); use alpha=None or 0")
+        alpha_used = 0.0
+    chain = make_sampler(sampler, ckpt.config.schedule)
+
+    from simdiff.model.simdiff_model import CFGDenoiser
+
+    net = ckpt.model
+    text = loaded.text_encoder.encode([prompt]).repeat(num_samples, 1)
+    phi = None
+    if loaded.has_adapters:
+        if net.adapter_config.sim_encoder == "continuous":
+            phi = torch.tensor([[g, w[0], w[1]]], dtype=torch.float32).repeat(num_samples, 1)
+        else:  # the paper's binary setting: one class, "tracked in the simulator"; gravity and wind are not inputs
+            phi = torch.zeros(num_samples, dtype=torch.long)
+    denoiser = CFGDenoiser(net, text, phi=phi, alpha=alpha_used, guidance=guidance)
+    generator = torch.Generator().manual_seed(seed)
+    shape = (num_samples, net.backbone_config.njoints, net.backbone_config.nfeats, frames)
+    start = time.perf_counter()
+    x = sample(denoiser, shape, chain, generator=generator, progress=progress, precision=precision)
+    wall = time.perf_counter() - start
+    features = x[:, :, 0, :].permute(0, 2, 1).numpy().astype(np.float64) * ckpt.std + ckpt.mean  # [N, T, 263]
+    features = features.astype(np.float32)
+    joints = features_to_joints(features)
+    meta = {"model": loaded.name, "sampler": sampler, "guidance": float(guidance), "frames": frames,
+            "precision": precision, "provisional": loaded.provisional, "sampling_wall_s": round(wall, 3)}
+    return [Motion(joints=joints[i], fps=FPS, features=features[i], text=prompt, gravity=g, wind=w, alpha=alpha_used,
+                   seed=seed, meta={**meta, "sample_index": i, "num_samples": num_samples})
+            for i in range(num_samples)]
