@@ -273,7 +273,8 @@ def save_checkpoint(path: str | os.PathLike, model: SimDiffModel, *, kind: str =
     side: dict[str, Any] = {"format": FORMAT, "version": FORMAT_VERSION, "kind": kind, "config": config.to_dict(),
                             "meta": dict(meta or {})}
     if kind == "full":
-        payload["state_dict"] = {k: v.detach().cpu() for k, v in model.state_dict().items()}
+        # The .pe tables are recomputed on construction; leaving them out saves 2 x 5000 x d floats.
+        payload["state_dict"] = {k: v.detach().cpu() for k, v in model.state_dict().items() if not _ignored_key(k)}
     else:
         if model.adapters is None:
             raise ConfigError("kind: 'adapters' needs a model with a Sim Encoder and Motion Adapters")

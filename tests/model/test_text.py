@@ -1,0 +1,95 @@
+"""Text encoders: the bundled MiniLM (real weights, offline) and CLIP from a local folder (a tiny random CLIP
+text tower with a real tokenizer, written here in the Hugging Face layout a user's ViT-B/32 folder has)."""
+from __future__ import annotations
+
+import string
+
+import pytest
+import torch
+
+from simdiff.errors import ConfigError, MissingAssetError
+from simdiff.text import CLIP_MAX_TOKENS, CLIPTextEncoder, MiniLMTextEncoder, load_text_encoder
+
+
+@pytest.fixture(scope="module")
+def minilm():
+    return load_text_encoder("all-minilm-l6-v2")
+
+
+def test_minilm_is_offline_384d_unit_length_and_cached(minilm, monkeypatch):
+    assert isinstance(minilm, MiniLMTextEncoder) and minilm.dim == 384
+    emb = minilm.encode(["a person walks forward", "a person jumps", "a person walks forward"])
+    assert emb.shape == (3, 384) and emb.dtype == torch.float32
+    torch.testing.assert_close(emb.norm(dim=1), torch.ones(3))
+    assert torch.equal(emb[0], emb[2]) and not torch.allclose(emb[0], emb[1])
+    # cached: a second call does not reach the network
+    monkeypatch.setattr(minilm, "_encode", lambda prompts: pytest.fail(f"re-encoded {prompts}"))
+    assert torch.equal(minilm.encode(["a person jumps"])[0], emb[1])
+    assert load_text_encoder("all-minilm-l6-v2") is minilm
+
+
+def test_minilm_similar_prompts_are_closer(minilm):
+    walk, stroll, flip = minilm.encode(["a person walks forward", "someone walks ahead", "a person does a backflip"])
+    assert walk @ stroll > walk @ flip
+
+
+def test_bad_prompts_name_the_field(minilm):
+    with pytest.raises(ConfigError, match=r"prompts\[1\].*non-empty"):
+        minilm.encode(["a person walks", "   "])
+    with pytest.raises(ConfigError, match=r"prompts\[0\].*string"):
+        minilm.encode([3])
+    with pytest.raises(ConfigError, match="text_encoder"):
+        load_text_encoder("bert")
+
+
+def test_minilm_warns_when_truncating(minilm):
+    with pytest.warns(UserWarning, match="truncated"):
+        minilm.encode(["walk " * 300])
+
+
+@pytest.fixture(scope="module")
+def clip_folder(tmp_path_factory):
+    """A CLIP text tower (random, tiny width, real projection_dim 512) and a character-level CLIP tokenizer."""
+    from transformers import CLIPTextConfig, CLIPTextModelWithProjection, CLIPTokenizer
+
+    root = tmp_path_factory.mktemp("clip-vit-base-patch32")
+    vocab = {"<|startoftext|>": 0, "<|endoftext|>": 1}
+    for c in string.ascii_lowercase + string.digits + ".,!?'":
+        vocab[c] = len(vocab)
+        vocab[c + "</w>"] = len(vocab)
+    CLIPTokenizer(vocab=vocab, merges=[]).save_pretrained(root)
+    config = CLIPTextConfig(vocab_size=len(vocab), hidden_size=32, intermediate_size=64, num_hidden_layers=2,
+                            num_attention_heads=2, max_position_embeddings=77, projection_dim=512,
+                            bos_token_id=0, eos_token_id=1, pad_token_id=1)
+    torch.manual_seed(0)
+    CLIPTextModelWithProjection(config).save_pretrained(root)
+    return root
+
+
+def test_clip_from_local_folder_gives_512d_and_batch_padding_does_not_matter(clip_folder):
+    enc = CLIPTextEncoder(clip_folder)
+    assert enc.dim == 512 and enc.max_tokens == CLIP_MAX_TOKENS == 20
+    both = enc.encode(["a person walks", "b"])
+    enc2 = CLIPTextEncoder(clip_folder)
+    alone = enc2.encode(["b"])
+    assert both.shape == (2, 512)
+    torch.testing.assert_close(both[1], alone[0], rtol=1e-5, atol=1e-5)
+
+
+def test_clip_truncates_to_20_tokens_with_a_warning(clip_folder):
+    enc = CLIPTextEncoder(clip_folder)
+    letters = string.ascii_lowercase[:25]  # the test tokenizer makes one token per single-letter word
+    long_prompt = " ".join(letters)
+    with pytest.warns(UserWarning, match="25 tokens.*takes 20"):
+        long = enc.encode([long_prompt])
+    first20 = enc.encode([" ".join(letters[:20])])
+    torch.testing.assert_close(long, first20, rtol=1e-6, atol=1e-6)
+    assert not torch.allclose(first20, enc.encode([" ".join(letters[:19])]))
+
+
+def test_clip_missing_file_is_a_clear_missing_asset_error(tmp_path, monkeypatch):
+    monkeypatch.delenv("SIMDIFF_CLIP_PATH", raising=False)
+    with pytest.raises(MissingAssetError, match="CLIP ViT-B/32.*SIMDIFF_CLIP_PATH"):
+        CLIPTextEncoder()
+    with pytest.raises(MissingAssetError, match="no CLIP model folder"):
+        CLIPTextEncoder(tmp_path / "absent")
