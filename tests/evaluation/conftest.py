@@ -63,3 +63,13 @@ def write_library(root: Path, per_split: dict[str, int], seed: int = 0) -> Path:
 @pytest.fixture(scope="session")
 def tiny_library(tmp_path_factory) -> Path:
     return write_library(tmp_path_factory.mktemp("library"), {"train": 96, "val": 40, "test": 40})
+
+
+@pytest.fixture(scope="session")
+def official_checkpoint(tmp_path_factory):
+    """(path, numpy copy of its tensors): a synthetic finest.tar in the official layout at official widths."""
+    from .official_files import write_official_checkpoint
+
+    path = tmp_path_factory.mktemp("t2m") / "text_mot_match" / "model" / "finest.tar"
+    path.parent.mkdir(parents=True)
+    return path, write_official_checkpoint(path)

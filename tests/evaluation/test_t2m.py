@@ -15,41 +15,7 @@ import torch
 from simdiff.errors import CheckpointError, MissingAssetError
 from simdiff.evaluation.t2m import EvaluatorConfig, T2MEncoders, load_encoders, save_encoders
 
-
-def _gru_keys(prefix, inp, hid):
-    out = {}
-    for suffix in ("", "_reverse"):
-        out.update({f"{prefix}weight_ih_l0{suffix}": (3 * hid, inp), f"{prefix}weight_hh_l0{suffix}": (3 * hid, hid),
-                    f"{prefix}bias_ih_l0{suffix}": (3 * hid,), f"{prefix}bias_hh_l0{suffix}": (3 * hid,)})
-    return out
-
-
-def _head_keys(hid, out):
-    return {"output_net.0.weight": (hid, 2 * hid), "output_net.0.bias": (hid,), "output_net.1.weight": (hid,),
-            "output_net.1.bias": (hid,), "output_net.3.weight": (out, hid), "output_net.3.bias": (out,)}
-
-
-OFFICIAL_SHAPES = {
-    "movement_encoder": {"main.0.weight": (512, 259, 4), "main.0.bias": (512,), "main.3.weight": (512, 512, 4),
-                         "main.3.bias": (512,), "out_net.weight": (512, 512), "out_net.bias": (512,)},
-    "text_encoder": {"hidden": (2, 1, 512), "pos_emb.weight": (300, 15), "pos_emb.bias": (300,),
-                     "input_emb.weight": (512, 300), "input_emb.bias": (512,), **_gru_keys("gru.", 512, 512),
-                     **_head_keys(512, 512)},
-    "motion_encoder": {"hidden": (2, 1, 1024), "input_emb.weight": (1024, 512), "input_emb.bias": (1024,),
-                       **_gru_keys("gru.", 1024, 1024), **_head_keys(1024, 512)},
-}
-
-
-def write_official_checkpoint(path, seed=0):
-    """Random tensors in the official layout, with the optimizer states and counters the release also holds."""
-    g = torch.Generator().manual_seed(seed)
-    state = {name: {k: 0.05 * torch.randn(shape, generator=g) for k, shape in keys.items()}
-             for name, keys in OFFICIAL_SHAPES.items()}
-    for name in ("text_encoder", "motion_encoder"):
-        state[name]["output_net.1.weight"] += 1.0  # LayerNorm gains near 1, as trained
-    opt = {"state": {}, "param_groups": [{"lr": 1e-4, "betas": (0.9, 0.999), "params": [0, 1, 2]}]}
-    torch.save({**state, "text_enc_opt": opt, "motion_enc_opt": opt, "epoch": 12, "iter": 3456}, path)
-    return {name: {k: v.double().numpy() for k, v in sub.items()} for name, sub in state.items()}
+from .official_files import OFFICIAL_SHAPES
 
 
 # ------------------------------------------------------------------------------- numpy reference forward
@@ -100,26 +66,20 @@ def _reference_text(words, pos, n, ref):
 
 
 # ------------------------------------------------------------------------------------------------- tests
-@pytest.fixture(scope="module")
-def official(tmp_path_factory):
-    path = tmp_path_factory.mktemp("t2m") / "finest.tar"
-    return path, write_official_checkpoint(path)
-
-
-def test_official_checkpoint_loads_with_official_widths(official):
-    path, _ = official
+def test_official_checkpoint_loads_with_official_widths(official_checkpoint):
+    path, _ = official_checkpoint
     model = load_encoders(path)
     assert model.config == EvaluatorConfig()  # widths read off the tensors are the official defaults
     assert not model.training
     assert set(model.state_dict()) == {f"{n}.{k}" for n, keys in OFFICIAL_SHAPES.items() for k in keys}
 
 
-def test_loaded_encoders_match_numpy_reference(official):
-    path, ref = official
+def test_loaded_encoders_match_numpy_reference(official_checkpoint):
+    path, ref = official_checkpoint
     model = load_encoders(path)
     rng = np.random.default_rng(0)
-    lengths = [128, 52, 40]  # unsorted on purpose: the official code sorts, ours must not need to
-    motions = np.zeros((3, 128, 263))
+    lengths = [44, 64]  # ascending on purpose: the official code sorts by length, ours must not need to
+    motions = np.zeros((2, 64, 263))
     for i, n in enumerate(lengths):
         motions[i, :n] = rng.standard_normal((n, 263))
     with torch.no_grad():

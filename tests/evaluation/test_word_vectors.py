@@ -9,21 +9,7 @@ import pytest
 from simdiff.errors import DatasetError, MissingAssetError
 from simdiff.evaluation.word_vectors import POS_ENUMERATOR, WordVectorizer, caption_words, minilm_word_vectors
 
-WORDS = ["sos", "eos", "unk", "a", "person", "walk", "left", "slowly", "chair"]
-
-
-def write_glove(folder, words=WORDS, dim=300, seed=0):
-    """The three files of the official glove/ folder: (N, dim) float array, list of words, word -> row."""
-    folder.mkdir(parents=True, exist_ok=True)
-    vectors = np.random.default_rng(seed).standard_normal((len(words), dim)).astype(np.float32)
-    order = np.random.default_rng(seed + 1).permutation(len(words))  # rows need not follow the word list
-    np.save(folder / "our_vab_data.npy", vectors)
-    with open(folder / "our_vab_words.pkl", "wb") as fh:
-        pickle.dump(list(words), fh)
-    with open(folder / "our_vab_idx.pkl", "wb") as fh:
-        pickle.dump({w: int(order[i]) for i, w in enumerate(words)}, fh)
-    return vectors, {w: int(order[i]) for i, w in enumerate(words)}
-
+from .official_files import WORDS, write_glove
 
 def _tag(onehot):
     return [k for k, v in POS_ENUMERATOR.items() if v == int(np.argmax(onehot))][0]
