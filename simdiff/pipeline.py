@@ -30,6 +30,8 @@ Progress = Callable[[str, int, int], None]
 FORMATS = ("usd", "usdc", "usdz", "bvh", "npz", "preview")
 #: File suffix written for each format.
 SUFFIXES = {"usd": ".usda", "usdc": ".usdc", "usdz": ".usdz", "bvh": ".bvh", "npz": ".npz", "preview": ".gif"}
+#: BVH has no unit field: lengths are scaled instead.
+BVH_SCALE = {"m": 1.0, "cm": 100.0}
 RESULT_NAME = "result.json"
 RESULT_FORMAT_VERSION = 1
 
@@ -239,10 +241,10 @@ def _export(fmt: str, motion: Any, path: Path, request: Request) -> None:
 
     if fmt not in FORMATS:
         raise ExportError(f"request.formats: unknown format {fmt!r}; expected one of {', '.join(FORMATS)}")
-    if fmt in ("usd", "usdc", "usdz"):
+    if fmt in ("usd", "usdc", "usdz"):  # the suffix picks the USD flavour
         exporters.write_usd(motion, path, fps=request.fps, up_axis=request.up_axis, units=request.units)
-    elif fmt == "bvh":
-        exporters.write_bvh(motion, path, fps=request.fps, up_axis=request.up_axis, units=request.units)
+    elif fmt == "bvh":  # BVH is Y-up by convention: up_axis applies to USD only
+        exporters.write_bvh(motion, path, fps=request.fps, scale=BVH_SCALE[request.units])
     elif fmt == "npz":
         exporters.write_npz(motion, path)
     else:

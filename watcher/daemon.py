@@ -109,6 +109,7 @@ class Daemon:
         self.token = Token.mine(settings.host_id)
         self._run_job = run_job
         self._hints: queue.SimpleQueue[Any] = queue.SimpleQueue()
+        self.handler = _Hints(self._hints)  # what the observer calls; public so a test can feed it events
         self._pending: dict[str, _Pending] = {}
         self._jobs: queue.SimpleQueue[Any] = queue.SimpleQueue()
         self._free = threading.Semaphore(settings.workers)
@@ -156,13 +157,13 @@ class Daemon:
             if poll:
                 log.info("%s is on a network filesystem (%s): polling it", self.layout.incoming, fstype)
         observer = PollingObserver(timeout=self.settings.poll_interval) if poll else Observer()
-        observer.schedule(_Hints(self._hints), str(self.layout.incoming), recursive=False)
+        observer.schedule(self.handler, str(self.layout.incoming), recursive=False)
         try:
             observer.start()
         except OSError as exc:  # e.g. inotify watch or instance limits reached
             log.warning("cannot watch %s natively (%s): polling instead", self.layout.incoming, exc)
             observer = PollingObserver(timeout=self.settings.poll_interval)
-            observer.schedule(_Hints(self._hints), str(self.layout.incoming), recursive=False)
+            observer.schedule(self.handler, str(self.layout.incoming), recursive=False)
             observer.start()
         return observer
 
@@ -397,7 +398,7 @@ class Daemon:
         elif attempts > MAX_ATTEMPTS:
             exc = RuntimeError(f"the daemon running job {claim.job_id!r} died {MAX_ATTEMPTS} times ({why}); "
                                f"giving up after {MAX_ATTEMPTS} attempts")
-            self._fail(claim, "crashed", exc)
+            self._fail(claim, "crashed", exc, attempts=MAX_ATTEMPTS)
         else:
             log.info("%s: requeued (%s), attempt %d/%d", claim.job_id, why, attempts, MAX_ATTEMPTS)
             claims.clear_outputs(claim)

@@ -3,7 +3,9 @@
 ``mocap_job(request, out_dir, progress)`` has ``simdiff.pipeline.run``'s signature. It loads a real 22-joint clip
 (``$SIMDIFF_TEST_CLIP``), cuts ``request.frames`` frames starting at ``request.seed`` (wrapping), applies the
 request's wind as a drift, and writes ``<name>.npz`` with numpy, reporting ``steps`` progress calls as a sampler
-would (each taking ``$SIMDIFF_TEST_STEP_S`` seconds, so a test can kill the daemon mid-job).
+would (each taking ``$SIMDIFF_TEST_STEP_S`` seconds, so a test can kill the daemon mid-job). Every run appends
+the job's name to ``$SIMDIFF_TEST_LEDGER`` (the exactly-once oracle); the prompt "crash" kills the whole daemon
+with SIGKILL halfway through (a poison request).
 
 Run as a script it is the daemon (``simdiff-watch``'s CLI) with this job injected: tests start it as a real
 subprocess, send it real signals and kill -9 it.
@@ -11,6 +13,7 @@ subprocess, send it real signals and kill -9 it.
 from __future__ import annotations
 
 import os
+import signal
 import sys
 import time
 from pathlib import Path
@@ -25,8 +28,14 @@ STEPS = 10
 def mocap_job(request, out_dir: Path, progress) -> dict:
     clip = np.load(os.environ["SIMDIFF_TEST_CLIP"]).astype(np.float32)
     step_s = float(os.environ.get("SIMDIFF_TEST_STEP_S", "0"))
+    ledger = os.environ.get("SIMDIFF_TEST_LEDGER")
+    if ledger:
+        with open(ledger, "a") as fh:  # O_APPEND: lines from several daemons never interleave
+            fh.write(request.name + "\n")
     for step in range(STEPS):
         progress("generate", step, STEPS)
+        if request.prompt == "crash" and step == STEPS // 2:
+            os.kill(os.getpid(), signal.SIGKILL)
         time.sleep(step_s)
     progress("generate", STEPS, STEPS)
     idx = (request.seed + np.arange(request.frames)) % clip.shape[0]

@@ -1,0 +1,230 @@
+"""The daemon in-process (real observers, real files, the mocap job): debouncing, events, refusals, results."""
+from __future__ import annotations
+
+import hashlib
+import json
+import os
+import threading
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+from watchdog.events import EventsLostEvent
+
+from tests.watcher.conftest import drop, listing, wait_for
+from tests.watcher.mocap_job import mocap_job
+from watcher.daemon import Daemon, Settings
+
+OBSERVERS = {"inotify": False, "polling": True}
+
+
+class Running:
+    def __init__(self, root: Path, job=mocap_job, **settings):
+        settings.setdefault("settle", 1.5)
+        settings.setdefault("poll_interval", 0.2)
+        self.daemon = Daemon(Settings(root=root, **settings), job)
+        self.thread = threading.Thread(target=self.daemon.run, daemon=True)
+        self.thread.start()
+        self.root = root
+
+    def stop(self) -> None:
+        self.daemon.stop()
+        self.thread.join(20)
+        assert not self.thread.is_alive()
+
+
+@pytest.fixture
+def run_daemon(tmp_path: Path, clip_env, monkeypatch):
+    for key, value in clip_env.items():
+        monkeypatch.setenv(key, value)
+    started: list[Running] = []
+
+    def start(**settings) -> Running:
+        r = Running(tmp_path / "hot", **settings)
+        started.append(r)
+        return r
+
+    yield start
+    for r in started:
+        if r.thread.is_alive():
+            r.stop()
+
+
+def done(root: Path, job_id: str) -> bool:
+    return (root / "done" / job_id / "result.json").exists()
+
+
+def failed(root: Path, job_id: str) -> dict | None:
+    path = root / "failed" / f"{job_id}.error.json"
+    return json.loads(path.read_text()) if path.exists() else None
+
+
+@pytest.mark.parametrize("observer", OBSERVERS)
+def test_dropped_request_is_done_with_a_complete_result(run_daemon, observer):
+    d = run_daemon(poll=OBSERVERS[observer], rescan=1000)
+    body = json.dumps({"prompt": "walk", "frames": 30, "wind": [2, 0], "seed": 3}).encode()
+    drop(d.root, "ok1.json", body)  # a moved event (tmp -> final)
+    (d.root / "incoming" / "ok2.json").write_text('{"prompt": "walk", "frames": 25}')  # a created event
+    wait_for(lambda: done(d.root, "ok1") and done(d.root, "ok2"), 15, "both jobs done")
+    out = d.root / "done" / "ok1"
+    assert listing(out) == ["ok1.npz", "request.json", "result.json"]
+    assert (out / "request.json").read_bytes() == body
+    result = json.loads((out / "result.json").read_text())
+    entry = result["outputs"][0]
+    data = (out / entry["path"]).read_bytes()
+    assert entry["bytes"] == len(data) and entry["sha256"] == hashlib.sha256(data).hexdigest()
+    assert result["request"]["wind"] == [2.0, 0.0] and result["request"]["frames"] == 30
+    assert result["job"]["id"] == "ok1" and result["job"]["attempts"] == 1
+    assert np.load(out / "ok1.npz")["joints"].shape == (30, 22, 3)
+    assert listing(d.root / "processing") == [] and listing(d.root / "incoming") == []
+    d.stop()
+
+
+def test_slow_writer_is_never_failed(run_daemon):
+    d = run_daemon(settle=2.0)
+    path = d.root / "incoming" / "slow.json"
+    text = json.dumps({"prompt": "a person walks slowly", "frames": 20})
+    with open(path, "w") as fh:  # written in place, in pieces, for longer than --settle
+        for i in range(0, len(text), 8):
+            fh.write(text[i:i + 8])
+            fh.flush()
+            time.sleep(0.35)
+    assert failed(d.root, "slow") is None
+    wait_for(lambda: done(d.root, "slow"), 10, "the slowly written job")
+    assert failed(d.root, "slow") is None
+
+
+def test_unparseable_file_waits_for_settle_then_fails_with_reason(run_daemon):
+    d = run_daemon(settle=1.5)
+    start = time.monotonic()
+    (d.root / "incoming" / "junk.json").write_bytes(b'{"prompt": "walk", ')
+    err = wait_for(lambda: failed(d.root, "junk"), 10, "junk to fail")
+    assert time.monotonic() - start >= 1.5
+    assert err["stage"] == "parse" and "not valid JSON" in err["message"]
+    assert (d.root / "failed" / "junk.json").read_bytes() == b'{"prompt": "walk", '
+
+
+def test_invalid_request_fails_at_once_with_every_error(run_daemon):
+    d = run_daemon(settle=30)
+    drop(d.root, "bad.json", {"prompt": "walk", "gravity": 4, "wind": [0], "name": "../escape"})
+    err = wait_for(lambda: failed(d.root, "bad"), 5, "bad to fail (no settle wait for parseable files)")
+    assert err["stage"] == "schema" and err["type"] == "RequestError"
+    assert [e["path"] for e in err["errors"]] == ["$.gravity", "$.name", "$.wind"]
+    assert not (d.root.parent / "escape").exists()
+
+
+def test_events_lost_triggers_a_rescan(run_daemon):
+    d = run_daemon(poll=True, poll_interval=1000, rescan=1000)  # neither polling nor rescans would see it
+    time.sleep(0.3)
+    drop(d.root, "lost.json", {"prompt": "walk", "frames": 20})
+    time.sleep(1.0)
+    assert not done(d.root, "lost")
+    d.daemon.handler.dispatch(EventsLostEvent(str(d.root / "incoming")))
+    wait_for(lambda: done(d.root, "lost"), 10, "the job found by the rescan")
+
+
+def test_periodic_rescan_finds_what_events_missed(run_daemon):
+    d = run_daemon(poll=True, poll_interval=1000, rescan=0.5)
+    time.sleep(0.3)
+    drop(d.root, "missed.json", {"prompt": "walk", "frames": 20})
+    wait_for(lambda: done(d.root, "missed"), 10, "the job found by the periodic rescan")
+
+
+def test_dotfiles_temp_names_and_other_files_are_left_alone(run_daemon):
+    d = run_daemon(settle=0.5)
+    names = [".hidden.json", "partial.json.tmp", "copy.json.part", "notes.txt", ".x.json.tmp"]
+    for name in names:
+        (d.root / "incoming" / name).write_text('{"prompt": "walk"}')
+    drop(d.root, "real.json", {"prompt": "walk", "frames": 20})
+    wait_for(lambda: done(d.root, "real"), 10, "the real job")
+    time.sleep(1.0)
+    assert listing(d.root / "incoming") == sorted(names)
+    assert listing(d.root / "failed") == []
+
+
+def test_symlinks_fifos_and_folders_are_refused_and_never_followed(run_daemon, tmp_path: Path):
+    outside = tmp_path / "outside.json"
+    outside.write_text('{"prompt": "walk", "frames": 20}')
+    d = run_daemon(settle=0.5)
+    os.symlink(outside, d.root / "incoming" / "link.json")
+    os.mkfifo(d.root / "incoming" / "pipe.json")  # reading it would block the daemon forever
+    (d.root / "incoming" / "folder.json").mkdir()
+    for job in ("link", "pipe", "folder"):
+        err = wait_for(lambda: failed(d.root, job), 10, f"{job} to be refused")
+        assert err["stage"] == "read" and "regular file" in err["message"]
+    assert outside.read_text() == '{"prompt": "walk", "frames": 20}'
+    assert os.path.islink(d.root / "failed" / "link.json")  # moved as it is, target untouched
+    assert listing(d.root / "done") == [] and listing(d.root / "processing") == []
+
+
+def test_huge_and_deeply_nested_files_are_refused(run_daemon):
+    d = run_daemon(settle=0.8)
+    (d.root / "incoming" / "huge.json").write_bytes(b'{"prompt": "' + b"x" * 5_000_000 + b'"}')
+    (d.root / "incoming" / "deep.json").write_bytes(b"[" * 50_000 + b"]" * 50_000)
+    (d.root / "incoming" / "nested.json").write_bytes(b'{"prompt": "w", "a": ' + b'{"b": ' * 20 + b"1" + b"}" * 21)
+    assert "bytes" in wait_for(lambda: failed(d.root, "huge"), 10, "huge")["message"]
+    assert wait_for(lambda: failed(d.root, "deep"), 10, "deep")["stage"] == "parse"
+    nested = wait_for(lambda: failed(d.root, "nested"), 10, "nested")
+    assert nested["stage"] == "schema" and "'a' was unexpected" in nested["errors"][0]["message"]
+
+
+def test_done_job_is_refused_as_duplicate_unless_overwrite(run_daemon):
+    d = run_daemon()
+    drop(d.root, "dup.json", {"prompt": "walk", "frames": 20})
+    wait_for(lambda: done(d.root, "dup"), 10, "first run")
+    first = (d.root / "done" / "dup" / "result.json").read_bytes()
+    drop(d.root, "dup.json", {"prompt": "walk", "frames": 21})
+    err = wait_for(lambda: failed(d.root, "dup"), 10, "the duplicate to be refused")
+    assert err["stage"] == "duplicate" and "overwrite" in err["message"]
+    assert (d.root / "done" / "dup" / "result.json").read_bytes() == first
+    drop(d.root, "dup.json", {"prompt": "walk", "frames": 22, "overwrite": True})
+    wait_for(lambda: json.loads((d.root / "done" / "dup" / "result.json").read_text())["request"]["frames"] == 22,
+             10, "the overwrite")
+    assert failed(d.root, "dup") is None  # the stale failure of that id is superseded
+    assert listing(d.root / "done") == ["dup"]
+
+
+def test_job_error_goes_to_failed_with_stage_and_traceback(run_daemon):
+    def broken_job(request, out_dir, progress):
+        progress("generate", 1, 10)
+        (Path(out_dir) / "partial.npz").write_bytes(b"half")
+        raise ValueError("sampler exploded at step 1")
+
+    d = run_daemon(job=broken_job)
+    drop(d.root, "boom.json", {"prompt": "walk"})
+    err = wait_for(lambda: failed(d.root, "boom"), 10, "boom to fail")
+    assert (err["stage"], err["type"], err["attempts"]) == ("generate", "ValueError", 1)
+    assert "sampler exploded" in err["message"] and any("broken_job" in line for line in err["traceback"])
+    assert listing(d.root / "processing") == [] and listing(d.root / "done") == []
+
+
+def test_status_json_reports_stage_and_progress_while_running(run_daemon, monkeypatch):
+    monkeypatch.setenv("SIMDIFF_TEST_STEP_S", "0.3")
+    d = run_daemon()
+    drop(d.root, "slowjob.json", {"prompt": "walk", "frames": 20})
+
+    def status():
+        for claim in (d.root / "processing").glob("slowjob@*/status.json"):
+            try:
+                s = json.loads(claim.read_text())  # never torn: it is replaced atomically
+            except FileNotFoundError:
+                return None
+            return s if s["stage"] == "generate" and s["step"] >= 3 else None
+        return None
+
+    s = wait_for(status, 10, "a status.json in the middle of sampling")
+    assert s["total"] == 10 and s["attempt"] == 1 and s["id"] == "slowjob"
+    wait_for(lambda: done(d.root, "slowjob"), 15, "the job")
+    assert listing(d.root / "processing") == []
+
+
+def test_several_workers_run_jobs_at_once(run_daemon, monkeypatch):
+    monkeypatch.setenv("SIMDIFF_TEST_STEP_S", "0.1")
+    d = run_daemon(workers=3)
+    start = time.monotonic()
+    for i in range(6):
+        drop(d.root, f"w{i}.json", {"prompt": "walk", "frames": 20})
+    wait_for(lambda: all(done(d.root, f"w{i}") for i in range(6)), 20, "six jobs")
+    # six 1 s jobs: about 2 s with three workers, 6 s with one
+    assert time.monotonic() - start < 4.5

@@ -1,0 +1,132 @@
+"""The request schema: defaults, every error at once with its JSON path, and what a hostile file cannot do."""
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import pytest
+
+from simdiff.pipeline import Request
+from watcher import schema
+from watcher.schema import ParseError, RequestError, parse_request
+
+EXAMPLES = Path(__file__).resolve().parents[2] / "examples" / "requests"
+
+
+def errors_of(obj, job_id: str = "job1") -> list[dict]:
+    with pytest.raises(RequestError) as info:
+        parse_request(json.dumps(obj).encode(), job_id)
+    return info.value.errors
+
+
+def test_minimal_request_gets_every_documented_default():
+    r = parse_request(b'{"prompt": "a person jumps forward"}', "jump")
+    assert r == Request(prompt="a person jumps forward", name="jump", gravity=-9.81, wind=(0.0, 0.0), alpha=None,
+                        frames=120, seed=0, num_samples=1, sampler="ddim50", guidance=2.5, verify=True,
+                        export_simulated=False, formats=("usd", "bvh", "npz"), fps=None, up_axis="Y", units="m",
+                        model=None, overwrite=False, schema_version=1)
+    assert r.seconds == 6.0
+    with pytest.raises(AttributeError):
+        r.prompt = "changed"  # frozen: built once at the boundary, then trusted
+
+
+def test_seconds_and_frames_map_to_20fps_frames():
+    assert parse_request(b'{"prompt": "walk", "seconds": 1.5}', "a").frames == 30
+    assert parse_request(b'{"prompt": "walk", "frames": 37}', "a").frames == 37
+    assert errors_of({"prompt": "walk", "seconds": 2, "frames": 40}) == [
+        {"path": "$", "message": "give seconds or frames, not both"}]
+
+
+def test_every_error_is_reported_at_once_with_its_json_path():
+    errs = errors_of({"prompt": "", "gravity": 3, "wind": [1, "x"], "seconds": 60, "seed": -1,
+                      "formats": ["usd", "fbx"], "sampler": "euler", "colour": "red"})
+    paths = [e["path"] for e in errs]
+    for expected in ("$", "$.gravity", "$.wind[1]", "$.seconds", "$.seed", "$.formats[1]", "$.sampler", "$.prompt"):
+        assert expected in paths, (expected, errs)
+    unknown = next(e for e in errs if e["path"] == "$")
+    assert "colour" in unknown["message"] and "allowed fields" in unknown["message"]
+    assert paths == sorted(paths)
+
+
+@pytest.mark.parametrize("field", ["name", "model"])
+@pytest.mark.parametrize("value", ["../../etc/passwd", "/abs/path", "a/b", "..", ".hidden", "a..b", "x" * 65, "",
+                                   "nul\x00byte", "back\\slash", "~user"])
+def test_path_like_names_and_models_are_refused_not_rewritten(field, value):
+    errs = errors_of({"prompt": "walk", field: value})
+    assert [e["path"] for e in errs] == [f"$.{field}"]
+    assert "never a path" in errs[0]["message"] or "64" in errs[0]["message"]
+
+
+def test_valid_names_pass_unchanged():
+    r = parse_request(b'{"prompt": "walk", "name": "shot_010.v2-final", "model": "simdiff-tiny"}', "x")
+    assert (r.name, r.model) == ("shot_010.v2-final", "simdiff-tiny")
+
+
+def test_job_id_that_is_not_a_name_needs_an_explicit_name():
+    errs = errors_of({"prompt": "walk"}, job_id="my shot 01")
+    assert errs[0]["path"] == "$.name" and "rename the file" in errs[0]["message"]
+    assert parse_request(b'{"prompt": "walk", "name": "shot01"}', "my shot 01").name == "shot01"
+
+
+@pytest.mark.parametrize("obj, path", [
+    ({"prompt": "walk", "num_samples": 10**6}, "$.num_samples"),
+    ({"prompt": "walk", "frames": 10**9}, "$.frames"),
+    ({"prompt": "walk", "seconds": 1e308}, "$.seconds"),
+    ({"prompt": "walk", "prompt_extra": "x"}, "$"),
+    ({"prompt": "x" * 501}, "$.prompt"),
+    ({"prompt": "walk", "sampler": "ddim:" + ",".join(["5"] * 40)}, "$.sampler"),
+    ({"prompt": "walk", "fps": 100000}, "$.fps"),
+    ({"prompt": "walk", "fps": 23}, "$.fps"),
+    ({"prompt": "walk", "gravity": 0}, "$.gravity"),
+    ({"prompt": "walk", "verify": "yes"}, "$.verify"),
+    ({"prompt": "walk", "seed": True}, "$.seed"),
+    ({"prompt": "walk", "verify": False, "export_simulated": True}, "$.export_simulated"),
+    ({"prompt": "walk", "schema_version": 2}, "$.schema_version"),
+])
+def test_absurd_values_are_refused(obj, path):
+    assert path in [e["path"] for e in errors_of(obj)]
+
+
+@pytest.mark.parametrize("data, why", [
+    (b"", "empty"),
+    (b"   \n", "empty"),
+    (b'{"prompt": ', "not valid JSON"),
+    (b"\xff\xfe{}", "UTF-8"),
+    (b'{"prompt": "a", "gravity": NaN}', "NaN"),
+    (b'{"prompt": "a", "gravity": -Infinity}', "Infinity"),
+    (b'{"prompt": "a", "prompt": "b"}', "duplicate key"),
+    (b"[" * 30000 + b"]" * 30000, "nested too deeply"),
+    (b'{"prompt": "a", "seed": ' + b"9" * 10000 + b"}", "not valid JSON"),
+    (b'{"prompt": "' + b"x" * 70000 + b'"}', "bytes"),
+])
+def test_unparseable_and_hostile_bytes_are_parse_errors(data, why):
+    with pytest.raises(ParseError) as info:
+        parse_request(data, "job")
+    assert why in str(info.value) and info.value.stage == "parse"
+
+
+def test_non_object_json_is_a_schema_error():
+    with pytest.raises(RequestError) as info:
+        parse_request(b'["prompt"]', "job")
+    assert not isinstance(info.value, ParseError)
+    assert "JSON object" in info.value.errors[0]["message"]
+
+
+def test_schema_file_is_a_valid_versioned_json_schema():
+    s = schema.schema()
+    import jsonschema
+
+    jsonschema.validators.validator_for(s).check_schema(s)
+    assert s["properties"]["schema_version"]["const"] == schema.SCHEMA_VERSION
+    assert s["additionalProperties"] is False
+
+
+def test_examples_are_valid_and_documented():
+    files = sorted(EXAMPLES.glob("*.json"))
+    assert len(files) >= 4
+    for path in files:
+        request = parse_request(path.read_bytes(), path.stem)
+        assert request.name
+    readme = (EXAMPLES / "README.md").read_text()
+    for path in files:
+        assert path.name in readme, f"{path.name} is not described in examples/requests/README.md"
