@@ -106,12 +106,15 @@ def load_model(name_or_path: str | os.PathLike | None = None, *, stats_dir: str 
     text_encoder_path: the local CLIP ViT-B/32 folder for CLIP-conditioned checkpoints.
     """
     name, path = _resolve(name_or_path)
-    return _load_cached(name, str(path), None if stats_dir is None else str(Path(stats_dir).resolve()),
+    stamp = path.stat()  # a rewritten checkpoint (training went on) is loaded afresh
+    return _load_cached(name, str(path), (stamp.st_mtime_ns, stamp.st_size),
+                        None if stats_dir is None else str(Path(stats_dir).resolve()),
                         None if text_encoder_path is None else str(text_encoder_path))
 
 
 @functools.lru_cache(maxsize=8)
-def _load_cached(name: str, path: str, stats_dir: str | None, text_encoder_path: str | None) -> LoadedModel:
+def _load_cached(name: str, path: str, stamp: tuple[int, int], stats_dir: str | None,
+                 text_encoder_path: str | None) -> LoadedModel:
     from simdiff.model.checkpoint import load_checkpoint
 
     ckpt = load_checkpoint(path)

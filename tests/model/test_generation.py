@@ -1,0 +1,96 @@
+"""simdiff.generate: frames, Motion contents, determinism across physics parameters, alpha, bad input."""
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from simdiff import Motion
+from simdiff.errors import ConfigError, InvalidEnvironmentError, MissingAssetError
+from simdiff.generation import available_models, generate, load_model, seconds_to_frames
+from simdiff.model import save_checkpoint
+from tests.model.conftest import randomize_adapters, tiny_model
+
+FAST = dict(sampler="ddim:4", model=None)
+
+
+@pytest.fixture(scope="module")
+def tiny(tmp_path_factory):
+    """A tiny model with non-zero adapters (as if trained), saved and loaded the way a user's checkpoint is."""
+    root = tmp_path_factory.mktemp("models")
+    rng = np.random.default_rng(0)
+    stats = (rng.normal(size=263).astype(np.float32) * 0.1, np.full(263, 0.05, np.float32))
+    model = randomize_adapters(tiny_model(default_alpha=0.3), scale=0.5)
+    save_checkpoint(root / "tiny" / "model.pt", model, stats=stats, meta={"provisional": True})
+    return load_model(root / "tiny")
+
+
+def run(tiny, **kw):
+    return generate("a person jumps forward", **{**FAST, "model": tiny, **kw})
+
+
+def test_generate_returns_motions_with_features_joints_and_request_parameters(tiny):
+    steps = []
+    motions = run(tiny, gravity=-1.62, wind=(2.0, -1.0), seconds=1.5, seed=7, num_samples=2,
+                  progress=lambda i, n: steps.append((i, n)))
+    assert len(motions) == 2 and all(isinstance(m, Motion) for m in motions)
+    m = motions[0]
+    assert m.num_frames == 30 and m.joints.shape == (30, 22, 3) and m.features.shape == (30, 263)
+    assert m.fps == 20 and m.text == "a person jumps forward"
+    assert m.gravity == -1.62 and m.wind == (2.0, -1.0) and m.seed == 7 and m.alpha == 0.3  # checkpoint default
+    assert m.meta["sampler"] == "ddim:4" and m.meta["model"] == "tiny" and m.meta["provisional"] is True
+    assert steps == [(1, 4), (2, 4), (3, 4), (4, 4)]
+    assert not np.allclose(motions[0].features, motions[1].features)  # two samples, two draws
+    from simdiff.motion import features_to_joints
+
+    np.testing.assert_allclose(m.joints, features_to_joints(m.features), atol=1e-5)
+
+
+def test_same_seed_same_noise_whatever_the_physics(tiny):
+    earth = run(tiny, seed=3, alpha=0.0)[0]
+    moon = run(tiny, seed=3, alpha=0.0, gravity=-1.62, wind=(5.0, 0.0))[0]
+    np.testing.assert_array_equal(earth.features, moon.features)  # alpha 0: physics cannot matter, noise is shared
+    adapted_earth = run(tiny, seed=3, alpha=1.0)[0]
+    adapted_moon = run(tiny, seed=3, alpha=1.0, gravity=-1.62)[0]
+    assert not np.allclose(adapted_earth.features, adapted_moon.features)
+    again = run(tiny, seed=3, alpha=1.0, gravity=-1.62)[0]
+    np.testing.assert_array_equal(again.features, adapted_moon.features)
+    assert not np.allclose(run(tiny, seed=4, alpha=0.0)[0].features, earth.features)
+
+
+@pytest.mark.parametrize("seconds, frames", [(0.1, 2), (1.0, 20), (2.53, 51), (9.8, 196)])
+def test_seconds_give_exactly_round_s_times_20_frames(seconds, frames):
+    assert seconds_to_frames(seconds) == frames
+
+
+@pytest.mark.parametrize("kw, error, field", [
+    ({"seconds": 9.9}, ConfigError, "seconds.*198 frames.*2..196"),
+    ({"seconds": 0.0}, ConfigError, "seconds"),
+    ({"seconds": float("nan")}, ConfigError, "seconds"),
+    ({"gravity": float("nan")}, InvalidEnvironmentError, "gravity"),
+    ({"wind": (1.0, float("inf"))}, InvalidEnvironmentError, "wind"),
+    ({"wind": (1.0,)}, InvalidEnvironmentError, "wind"),
+    ({"sampler": "euler"}, ConfigError, "sampler.*ddim50"),
+    ({"alpha": -1.0}, ConfigError, "alpha"),
+    ({"num_samples": 0}, ConfigError, "num_samples"),
+    ({"guidance": float("nan")}, ConfigError, "guidance"),
+])
+def test_bad_input_names_the_field(tiny, kw, error, field):
+    with pytest.raises(error, match=field):
+        run(tiny, **kw)
+
+
+def test_bad_prompt_and_unknown_model(tiny):
+    with pytest.raises(ConfigError, match="prompt"):
+        generate("", model=tiny)
+    with pytest.raises(MissingAssetError, match="no-such-model"):
+        load_model("no-such-model")
+
+
+def test_available_models_and_default_model():
+    models = available_models()
+    assert "simdiff-small-provisional" in models and models["simdiff-small-provisional"].is_file()
+    default = load_model(None)
+    assert default.name == "simdiff-small-provisional" and default.provisional
+    assert load_model(None) is default  # cached
+    [m] = generate("a person walks forward", seconds=1.0, sampler="ddim:3")
+    assert m.num_frames == 20 and m.meta["model"] == "simdiff-small-provisional"
