@@ -114,7 +114,7 @@ def hml_world_rotations(local: np.ndarray) -> np.ndarray:
     return world
 
 
-def _reference_rotations(motion: Motion) -> np.ndarray:
+def reference_rotations(motion: Motion) -> np.ndarray:
     if motion.rotations is not None:
         return np.asarray(motion.rotations, dtype=np.float64)
     try:
@@ -252,7 +252,7 @@ def build_rig(motion: Motion, *, names: Naming = "smpl") -> Rig:
         offsets[list(triad)] = rest
         world[:, centre] = quat_from_matrix(frame)
 
-    reference = hml_world_rotations(_reference_rotations(motion))
+    reference = hml_world_rotations(reference_rotations(motion))
     for j in range(1, NUM_JOINTS):
         kids = children(j)
         if j in TRIADS or not kids:
