@@ -7,6 +7,8 @@ predictive-sampling MPC), ``projection``, ``filmstrip`` (headless pictures). See
 """
 from __future__ import annotations
 
+from simdiff.physics.controller import MODES, ControllerConfig, CostWeights
 from simdiff.physics.environment import Environment
+from simdiff.physics.projection import Projection, project
 
-__all__ = ["Environment"]
+__all__ = ["Environment", "Projection", "project", "ControllerConfig", "CostWeights", "MODES"]

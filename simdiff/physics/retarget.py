@@ -21,6 +21,7 @@ from simdiff.skeleton import FPS
 STILL_SPEED = 0.5  # m/s: a foot joint slower than this may be standing
 STANCE_HEIGHT = 0.05  # m above the fitted floor
 MIN_SLOPE = 0.01  # fitted slopes below 1% are noise: keep the floor level
+MIN_SLOPE_SPAN = 2.0  # m: footholds closer together than this cannot tell a slope from a step or a crouch
 IK_DAMPING = 0.03  # lambda of damped least squares (m)
 ROLL_WEIGHT = 0.2  # weight of the sole-roll term against joint positions (m per unit of axis tilt)
 _FOOT_JOINTS = (10, 11)  # left, right: the sole's front edge
@@ -53,6 +54,26 @@ class Floor:
         return float(np.hypot(self.slope_x, self.slope_z))
 
 
+GLITCH_SPEED = 6.0  # m/s: a joint this fast between two frames, while the clip is otherwise calm, is a capture glitch
+
+
+def valid_span(joints: np.ndarray, fps: float = FPS) -> tuple[int, int]:
+    """[start, stop) frames worth simulating: drops leading/trailing frames that jump (a capture glitch).
+
+    Real clips carry them (cmu_02_01 and cmu_12_01 start with a frame whose joints sit 0.6 m away from the
+    next one). A frame is a glitch when some joint moves faster than GLITCH_SPEED to its neighbour and faster
+    than 4x the clip's median peak joint speed.
+    """
+    speed = np.linalg.norm(np.diff(joints, axis=0), axis=-1).max(axis=1) * fps  # (T-1,)
+    limit = max(GLITCH_SPEED, 4.0 * float(np.median(speed)))
+    start, stop = 0, len(joints)
+    while start < min(3, stop - 2) and speed[start] > limit:
+        start += 1
+    while stop - 1 > max(start + 1, len(joints) - 4) and speed[stop - 2] > limit:
+        stop -= 1
+    return start, stop
+
+
 def foot_speed(joints: np.ndarray, fps: float = FPS) -> np.ndarray:
     """(T, 2) speed (m/s) of the left and right foot joints, central differences."""
     feet = joints[:, _FOOT_JOINTS, :]
@@ -76,7 +97,8 @@ def fit_floor(joints: np.ndarray, fps: float = FPS) -> Floor:
         if keep.sum() < 6 or keep.all():
             break
         pts = pts[keep]
-    if np.hypot(coef[0], coef[1]) < MIN_SLOPE:
+    spread = np.ptp(pts[:, [0, 2]], axis=0).max()
+    if np.hypot(coef[0], coef[1]) < MIN_SLOPE or spread < MIN_SLOPE_SPAN:
         coef = np.array([0.0, 0.0, np.median(pts[:, 1])])
     # Least squares through the still, low foot joints: soles sit on this floor on average.
     return Floor(float(coef[0]), float(coef[1]), float(coef[2]))

@@ -1,0 +1,310 @@
+"""Tracking controller with no learned policy: PD servos plus predictive-sampling MPC over PD-target offsets.
+
+Every actuator is a position servo whose target is the reference hinge angle plus a feed-forward and a planned
+offset: ``ctrl = q_ref + (kv/kp) qdot_ref + tau_g / kp + offset(t)``. The velocity term makes the servo track
+the reference velocity; tau_g is fixed-base gravity compensation of the reference pose (``qfrc_bias`` at zero
+velocity, under the environment's gravity, so it scales with g). ``offset(t)`` is a piecewise-linear spline with
+a few knots over the planning horizon, chosen by predictive sampling (MJPC's "Sampling" planner): roll out K
+candidates with ``mujoco.rollout`` on a thread pool (the previous plan shifted, zero, and K-2 Gaussian
+perturbations of the previous plan), keep the cheapest, execute its first ``replan`` seconds, repeat.
+
+The executed trajectory is the winning rollout itself (MuJoCo is deterministic), so the result depends only on
+(motion, environment, config, seed).
+
+Costs per planned step (weights in :class:`CostWeights`): joint centroid vs reference horizontally; its height
+(symmetric while the reference stands, one-sided "too low" while it is airborne, so lower gravity may fly
+higher); each joint relative to the
+centroid; torso direction; centre of mass relative to the stance feet (balance, independent of global drift);
+CoM velocity; stance-foot position and slip; effort; a fall penalty. Gravity and wind stay visible because no term
+pins the root: the horizontal centroid weight is moderate and there is no residual force unless the capped assist
+is switched on (off by default, its impulse always reported).
+"""
+from __future__ import annotations
+
+import dataclasses
+import logging
+
+import mujoco
+import mujoco.rollout
+import numpy as np
+
+from simdiff.physics.environment import Environment
+from simdiff.physics.humanoid import Humanoid
+from simdiff.physics.retarget import Reference
+
+log = logging.getLogger(__name__)
+
+_TORSO = (0, 9)  # pelvis -> spine3
+_FEET = ((7, 10), (8, 11))  # left (ankle, foot), right
+
+
+@dataclasses.dataclass(frozen=True)
+class CostWeights:
+    centroid: float = 100.0
+    centroid_low: float = 100.0
+    pose: float = 30.0
+    torso: float = 10.0
+    balance: float = 30.0
+    com_velocity: float = 2.0
+    stance_position: float = 5.0
+    stance_slip: float = 2.0
+    effort: float = 0.1
+    fall: float = 100.0
+    terminal: float = 5.0  # multiplier of the horizon's last step
+
+
+@dataclasses.dataclass(frozen=True)
+class ControllerConfig:
+    """Planner settings. ``samples`` K rollouts of ``horizon`` s with ``knots`` spline knots, replanned every
+    ``replan`` s; noise ``sigma_body`` rad on legs and torso and ``sigma_arms`` on arms, neck and collars."""
+
+    samples: int = 64
+    horizon: float = 0.5
+    knots: int = 4
+    replan: float = 0.1
+    sigma_body: float = 0.2
+    sigma_arms: float = 0.1
+    velocity_feedforward: bool = True
+    gravity_feedforward: bool = True
+    cost_stride: int = 2  # evaluate costs every this many steps of the horizon
+    threads: int = 2
+    assist: float = 0.0  # cap of the root assist force as a fraction of body weight; 0 = strict physics
+    weights: CostWeights = CostWeights()
+
+
+MODES: dict[str, ControllerConfig] = {
+    "quality": ControllerConfig(),
+    "fast": ControllerConfig(samples=24, horizon=0.4, knots=3),
+}
+
+
+@dataclasses.dataclass(frozen=True, eq=False)
+class Rollout:
+    """What the controller produced: body origins (T, 22, 3) per motion frame (MuJoCo frame) and diagnostics."""
+
+    joints: np.ndarray
+    pelvis_height: np.ndarray  # (T,)
+    diverged: bool
+    diverged_at: float | None  # seconds
+    assist_impulse: float  # N·s, total |F| dt of the assist force
+    replans: int
+
+
+def _sensors_xml(humanoid: Humanoid) -> str:
+    from simdiff.skeleton import JOINT_NAMES
+
+    lines = [f'    <framepos objtype="xbody" objname="{n}"/>' for n in JOINT_NAMES]
+    lines.append('    <subtreecom body="pelvis"/>')
+    lines.append('    <subtreelinvel body="pelvis"/>')
+    lines += [f'    <framelinvel objtype="xbody" objname="{JOINT_NAMES[i]}"/>' for i in (7, 10, 8, 11)]
+    return "\n".join(["  <sensor>", *lines, "  </sensor>"])
+
+
+def with_sensors(humanoid: Humanoid) -> mujoco.MjModel:
+    """The humanoid's model plus the sensors the planner reads (22 body origins, CoM, CoM velocity, feet)."""
+    xml = humanoid.xml.replace("</mujoco>", _sensors_xml(humanoid) + "\n</mujoco>")
+    return mujoco.MjModel.from_xml_string(xml)
+
+
+# sensordata layout of with_sensors
+_POS = slice(0, 66)
+_COM = slice(66, 69)
+_COMVEL = slice(69, 72)
+_FOOTVEL = slice(72, 84)
+
+
+def _nominal_controls(humanoid: Humanoid, model: mujoco.MjModel, ref: Reference, cfg: ControllerConfig) -> np.ndarray:
+    """(N, nu) servo targets that track the reference with the configured feed-forward terms."""
+    ctrl = ref.hinge_qpos.copy()
+    if cfg.velocity_feedforward:
+        ctrl += ref.hinge_qvel * (humanoid.kv / humanoid.kp)
+    if cfg.gravity_feedforward:
+        data = mujoco.MjData(model)
+        tau = np.zeros((ref.num_frames, humanoid.nu))
+        for t, q in enumerate(ref.qpos):
+            data.qpos[:] = q
+            data.qvel[:] = 0.0
+            mujoco.mj_forward(model, data)
+            tau[t] = data.qfrc_bias[humanoid.actuator_dofs]
+        limit = model.actuator_forcerange[:, 1]
+        tau = np.clip(tau, -0.5 * limit, 0.5 * limit)
+        spf = ref.steps_per_frame
+        times = np.arange(ref.num_steps) / spf
+        lo = np.minimum(times.astype(int), ref.num_frames - 1)
+        hi = np.minimum(lo + 1, ref.num_frames - 1)
+        frac = (times - lo)[:, None]
+        ctrl += (tau[lo] * (1 - frac) + tau[hi] * frac) / humanoid.kp
+    return ctrl
+
+
+def _arm_mask(model: mujoco.MjModel, humanoid: Humanoid) -> np.ndarray:
+    names = [model.joint(model.actuator_trnid[a, 0]).name for a in range(model.nu)]
+    return np.array([any(k in n for k in ("shoulder", "elbow", "collar", "neck")) for n in names])
+
+
+class Tracker:
+    """Runs the MPC loop for one reference under one environment. Not thread-safe; one per projection."""
+
+    def __init__(self, humanoid: Humanoid, ref: Reference, env: Environment, wind_force: np.ndarray,
+                 cfg: ControllerConfig, seed: int):
+        self.h, self.ref, self.env, self.cfg = humanoid, ref, env, cfg
+        self.model = with_sensors(humanoid)
+        self.rng = np.random.default_rng(seed)
+        self.dt = env.timestep
+        self.horizon = max(2, int(round(cfg.horizon / self.dt)))
+        self.execute = max(1, int(round(cfg.replan / self.dt)))
+        self.nominal = _nominal_controls(humanoid, self.model, ref, cfg)
+        self.sigma = np.where(_arm_mask(self.model, humanoid), cfg.sigma_arms, cfg.sigma_body)
+        self.knot_times = np.linspace(0.0, self.horizon - 1, cfg.knots)
+        self.basis = self._basis(np.arange(self.horizon))  # (H, knots) linear interpolation weights
+        self.wind = np.zeros((self.model.nbody, 6))
+        self.wind[self.model.body_mass > 0, :3] = wind_force
+        self.wind[0] = 0.0
+        self.use_xfrc = bool(np.any(wind_force)) or cfg.assist > 0
+        self.spec = mujoco.mjtState.mjSTATE_CTRL.value
+        if self.use_xfrc:
+            self.spec |= mujoco.mjtState.mjSTATE_XFRC_APPLIED.value
+        self.nstate = mujoco.mj_stateSize(self.model, mujoco.mjtState.mjSTATE_FULLPHYSICS.value)
+        self.datas = [mujoco.MjData(self.model) for _ in range(max(1, cfg.threads))]
+        self.pool = mujoco.rollout.Rollout(nthread=cfg.threads if cfg.threads > 1 else 0)
+        k = cfg.samples
+        self.state_buf = np.empty((k, self.horizon, self.nstate))
+        self.sens_buf = np.empty((k, self.horizon, self.model.nsensordata))
+        self.weight = 1.0  # body weight in N, set in run()
+        self.assist_impulse = 0.0
+
+    def _basis(self, steps: np.ndarray) -> np.ndarray:
+        """(len(steps), knots) weights of a piecewise-linear spline through the knots (flat beyond the last)."""
+        steps = np.clip(steps, 0.0, self.knot_times[-1])
+        idx = np.clip(np.searchsorted(self.knot_times, steps, side="right") - 1, 0, len(self.knot_times) - 2)
+        span = self.knot_times[idx + 1] - self.knot_times[idx]
+        frac = (steps - self.knot_times[idx]) / span
+        basis = np.zeros((len(steps), len(self.knot_times)))
+        basis[np.arange(len(steps)), idx] = 1 - frac
+        basis[np.arange(len(steps)), idx + 1] = frac
+        return basis
+
+    def _window(self, values: np.ndarray, n0: int) -> np.ndarray:
+        idx = np.minimum(np.arange(n0, n0 + self.horizon), len(values) - 1)
+        return values[idx]
+
+    def _costs(self, sens: np.ndarray, n0: int, offsets: np.ndarray) -> np.ndarray:
+        w, ref, stride = self.cfg.weights, self.ref, self.cfg.cost_stride
+        steps = np.arange(0, self.horizon, stride)
+        steps[-1] = self.horizon - 1
+        times = np.minimum(n0 + steps, ref.num_steps - 1)
+        s = sens[:, steps]  # (K, S, nsens)
+        pos = s[..., _POS].reshape(s.shape[0], len(steps), 22, 3)
+        rpos = ref.joints[times]  # (S, 22, 3)
+        cen, rcen = pos.mean(axis=2), rpos.mean(axis=1)
+        d_cen = cen - rcen
+        stance = ref.stance_sim[times].astype(float)  # (S, 2)
+        n_st = stance.sum(axis=-1)  # (S,)
+        has = n_st > 0
+        cost = w.centroid * np.linalg.norm(d_cen[..., :2], axis=-1)
+        # Vertical: symmetric while the reference stands, one-sided (only "too low") while it is airborne,
+        # so lower gravity may fly higher without the planner holding the jump down.
+        cost += w.centroid_low * np.where(has, np.abs(d_cen[..., 2]), np.maximum(-d_cen[..., 2], 0.0))
+        rel = (pos - cen[:, :, None]) - (rpos - rcen[:, None])
+        cost += w.pose * np.linalg.norm(rel, axis=-1).mean(axis=-1)
+        torso = pos[:, :, _TORSO[1]] - pos[:, :, _TORSO[0]]
+        rtorso = rpos[:, _TORSO[1]] - rpos[:, _TORSO[0]]
+        torso /= np.linalg.norm(torso, axis=-1, keepdims=True) + 1e-9
+        rtorso /= np.linalg.norm(rtorso, axis=-1, keepdims=True) + 1e-9
+        cost += w.torso * (1.0 - np.sum(torso * rtorso, axis=-1))
+        feet = pos[:, :, [10, 11], :2]  # (K, S, 2, 2)
+        rfeet = rpos[:, [10, 11], :2]
+        sup = (feet * stance[None, :, :, None]).sum(axis=2) / np.maximum(n_st, 1)[None, :, None]
+        rsup = (rfeet * stance[:, :, None]).sum(axis=1) / np.maximum(n_st, 1)[:, None]
+        com = s[..., _COM]
+        bal = (com[..., :2] - sup) - (ref.com_sim[times, :2] - rsup)
+        cost += w.balance * np.linalg.norm(bal, axis=-1) * has
+        cost += w.com_velocity * np.linalg.norm(s[..., _COMVEL][..., :2] - ref.com_vel_sim[times, :2], axis=-1)
+        foot_err = np.linalg.norm(feet - rfeet, axis=-1)  # (K, S, 2)
+        cost += w.stance_position * (foot_err * stance).sum(axis=-1)
+        vel = s[..., _FOOTVEL].reshape(s.shape[0], len(steps), 4, 3)[..., :2]
+        slip = np.linalg.norm(vel, axis=-1).reshape(s.shape[0], len(steps), 2, 2).mean(axis=-1)
+        cost += w.stance_slip * (slip * stance).sum(axis=-1)
+        low = pos[:, :, 0, 2] < 0.6 * rpos[:, 0, 2]
+        cost += w.fall * low
+        per_step = cost
+        per_step[:, -1] *= w.terminal
+        total = per_step.sum(axis=1) / (len(steps) + w.terminal - 1)
+        total += w.effort * np.mean((offsets / self.sigma) ** 2, axis=(1, 2))
+        return total
+
+    def _assist(self, data: mujoco.MjData, n0: int) -> np.ndarray:
+        """Constant root force for the next plan: PD on the pelvis toward the reference, capped (0 when off)."""
+        if self.cfg.assist <= 0:
+            return np.zeros(3)
+        ref_p = self.ref.joints[min(n0, self.ref.num_steps - 1), 0]
+        force = 800.0 * (ref_p - data.qpos[:3]) - 80.0 * data.qvel[:3]
+        cap = self.cfg.assist * self.weight
+        norm = np.linalg.norm(force)
+        return force * (cap / norm) if norm > cap else force
+
+    def run(self) -> Rollout:
+        model, ref, cfg = self.model, self.ref, self.cfg
+        data = mujoco.MjData(model)
+        data.qpos[:] = ref.qpos[0]
+        data.qvel[:] = ref.qvel[0]
+        mujoco.mj_forward(model, data)
+        self.weight = self.h.mass * abs(self.env.gravity)
+        state = np.empty(self.nstate)
+        mujoco.mj_getState(model, data, state, mujoco.mjtState.mjSTATE_FULLPHYSICS.value)
+        last = ref.num_steps - 1
+        sens_out = np.zeros((ref.num_steps, model.nsensordata))
+        best_knots = np.zeros((cfg.knots, model.nu))
+        n0, replans, diverged_at = 0, 0, None
+        k = cfg.samples
+        while n0 < last:
+            execute = min(self.execute, last - n0)
+            noise = self.rng.standard_normal((k, cfg.knots, model.nu)) * self.sigma
+            offsets = np.broadcast_to(best_knots, (k, cfg.knots, model.nu)).copy()
+            offsets[2:] += noise[2:]
+            offsets[1] = 0.0
+            ctrl = self._window(self.nominal, n0)[None] + np.einsum("hk,bku->bhu", self.basis, offsets)
+            if self.use_xfrc:
+                mujoco.mj_setState(model, data, state, mujoco.mjtState.mjSTATE_FULLPHYSICS.value)
+                wrench = self.wind.copy()
+                assist = self._assist(data, n0)
+                wrench[self.h.body_ids[0], :3] += assist
+                self.assist_impulse += float(np.linalg.norm(assist)) * execute * self.dt
+                xfrc = np.broadcast_to(wrench.reshape(-1), (k, self.horizon, wrench.size))
+                ctrl = np.concatenate([ctrl, xfrc], axis=-1)
+            self.pool.rollout([model] * k, self.datas, np.broadcast_to(state, (k, self.nstate)).copy(),
+                              np.ascontiguousarray(ctrl), control_spec=self.spec, skip_checks=True,
+                              nstep=self.horizon, state=self.state_buf, sensordata=self.sens_buf,
+                              initial_warmstart=None, chunk_size=max(1, k // (2 * max(1, cfg.threads))))
+            costs = self._costs(self.sens_buf, n0, offsets)
+            # MuJoCo resets a diverged rollout (time jumps back) and NaN poisons the state: both disqualify.
+            t_end = self.state_buf[:, -1, 0]
+            bad = ~np.isfinite(self.state_buf[:, :, :].sum(axis=(1, 2))) | (np.abs(t_end - (state[0] + self.horizon * self.dt)) > 1e-6)
+            costs[bad | ~np.isfinite(costs)] = np.inf
+            best = int(np.argmin(costs))
+            replans += 1
+            if not np.isfinite(costs[best]):
+                diverged_at = n0 * self.dt
+                log.warning("simulation diverged at %.2f s in every sampled rollout", diverged_at)
+                sens_out[n0:] = self.sens_buf[0, 0]
+                break
+            sens_out[n0:n0 + execute] = self.sens_buf[best, :execute]
+            state = self.state_buf[best, execute - 1].copy()
+            # Warm start: the winner's spline, shifted by what was executed.
+            shifted = self._basis(self.knot_times + execute)
+            best_knots = shifted @ offsets[best]
+            n0 += execute
+        if diverged_at is None:
+            mujoco.mj_setState(model, data, state, mujoco.mjtState.mjSTATE_FULLPHYSICS.value)
+            mujoco.mj_forward(model, data)
+            sens_out[last] = data.sensordata
+        self.pool.close()
+        frames = sens_out[:: ref.steps_per_frame, _POS].reshape(-1, 22, 3)
+        return Rollout(joints=frames, pelvis_height=frames[:, 0, 2].copy(), diverged=diverged_at is not None,
+                       diverged_at=diverged_at, assist_impulse=self.assist_impulse, replans=replans)
+
+
+def track(humanoid: Humanoid, ref: Reference, env: Environment, wind_force: np.ndarray,
+          cfg: ControllerConfig, seed: int = 0) -> Rollout:
+    """Simulate the humanoid tracking ``ref`` under ``env``; see the module docstring."""
+    return Tracker(humanoid, ref, env, wind_force, cfg, seed).run()
