@@ -19,6 +19,7 @@ from typing import Sequence
 import numpy as np
 import torch
 
+from simdiff import normalization
 from simdiff.errors import DatasetError, InvalidMotionError, MissingAssetError
 from simdiff.evaluation.t2m import EvaluatorConfig, T2MEncoders, load_encoders
 from simdiff.evaluation.word_vectors import WordVectorizer
@@ -41,7 +42,8 @@ class EvaluatorFiles:
     def in_folder(cls, folder: str | Path) -> "EvaluatorFiles":
         """Our layout: ``finest.tar``, ``glove/``, ``t2m_mean.npy``, ``t2m_std.npy`` in one folder."""
         folder = Path(folder)
-        return cls(folder / "finest.tar", folder / "glove", folder / "t2m_mean.npy", folder / "t2m_std.npy")
+        return cls(folder / "finest.tar", folder / "glove", folder / normalization.EVALUATOR_MEAN_FILE,
+                   folder / normalization.EVALUATOR_STD_FILE)
 
 
 def _load_stats(path: Path, name: str) -> np.ndarray:
