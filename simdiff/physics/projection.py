@@ -42,7 +42,7 @@ log = logging.getLogger(__name__)
 ERROR_LIMIT = 0.5  # m, per-frame mean joint error allowed by success/tracked
 FALL_RATIO = 0.5  # fell when the pelvis is below this fraction of the reference's pelvis height
 TELEPORT_SPEED = 12.0  # m/s of the root between two frames: faster than any sprint
-BONE_RATIO = (0.4, 2.5)  # median bone length relative to the template's
+BONE_RATIO = (0.25, 3.0)  # median bone length relative to the template's
 BONE_WOBBLE = 0.5  # a bone whose length strays this far (relative) from its median in >10% of frames is broken
 
 
