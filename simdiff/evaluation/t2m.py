@@ -211,8 +211,7 @@ def load_encoders(
     if not isinstance(checkpoint, Mapping):
         raise CheckpointError(f"{path}: expected a dict with keys {list(CHECKPOINT_KEYS)}, got {type(checkpoint)}")
     if config is None:
-        beside = path.with_name("config.json")
-        config = EvaluatorConfig.from_dict(json.loads(beside.read_text())["evaluator"]) if beside.is_file() else None
+        config = _config_beside(path)
     protocol = {} if config is None else {
         k: getattr(config, k) for k in ("max_text_len", "unit_length", "max_motion_length")
     }
@@ -228,6 +227,18 @@ def load_encoders(
             raise CheckpointError(f"{path}: {key} does not match the T2M architecture: {exc}") from exc
     log.info("loaded T2M evaluator %s (epoch %s)", path, checkpoint.get("epoch", "?"))
     return model.eval()
+
+
+def _config_beside(path: Path) -> EvaluatorConfig | None:
+    """The ``evaluator`` section of a ``config.json`` next to the checkpoint (ours), or None (the official)."""
+    beside = path.with_name("config.json")
+    if not beside.is_file():
+        return None
+    try:
+        section = json.loads(beside.read_text(encoding="utf-8")).get("evaluator")
+    except (OSError, ValueError, AttributeError) as exc:
+        raise CheckpointError(f"{beside}: not a readable JSON object ({exc})") from exc
+    return None if section is None else EvaluatorConfig.from_dict(section)
 
 
 def save_encoders(model: T2MEncoders, path: str | Path, *, half: bool = False, **extra: Any) -> None:
