@@ -120,7 +120,9 @@ def resolve_model(model: str | None, models_dir: Path | None = None) -> str | Pa
     from simdiff import generation
     from simdiff.errors import ConfigError
 
-    available = generation.available_models(models_dir)
+    available = generation.available_models()  # the bundled ones, then --models DIR (which wins a clash)
+    if models_dir is not None:
+        available.update(generation.available_models(models_dir))
     if model not in available:
         where = "the bundled models" + (f" and {models_dir}" if models_dir else "")
         raise ConfigError(f"request.model: unknown model {model!r}; {where} offer: {', '.join(sorted(available)) or 'none'}")

@@ -110,3 +110,11 @@ def ledger(tmp_path: Path) -> list[str]:
     """Job ids in the order the mocap job started running them (one line per run, duplicates included)."""
     path = tmp_path / "ledger.txt"
     return path.read_text().split() if path.exists() else []
+
+
+@pytest.fixture(scope="session")
+def tiny_models(tmp_path_factory) -> Path:
+    """A --models folder holding the tiny untrained checkpoint ``tiny-test``."""
+    from tests.watcher.tiny_model import write_tiny_model
+
+    return write_tiny_model(tmp_path_factory.mktemp("models"), shared_path("humanml3d"))

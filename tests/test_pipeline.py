@@ -1,0 +1,126 @@
+"""simdiff.pipeline.run and simdiff-export: the one code path behind the daemon and the batch CLI, end to end
+with the real generator (a tiny untrained checkpoint), the real exporters and files read back."""
+from __future__ import annotations
+
+import hashlib
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from simdiff import pipeline
+from simdiff.cli import export as export_cli
+from simdiff.errors import ConfigError
+from tests.conftest import shared_path
+from tests.watcher.tiny_model import NAME, write_tiny_model
+from watcher.schema import parse_request
+
+FAST = {"model": NAME, "verify": False, "sampler": "ddim:5", "frames": 30}
+
+
+@pytest.fixture(scope="module")
+def models(tmp_path_factory) -> Path:
+    return write_tiny_model(tmp_path_factory.mktemp("models"), shared_path("humanml3d"))
+
+
+def request(job_id: str = "job", **fields):
+    return parse_request(json.dumps({"prompt": "a person jumps forward", **FAST, **fields}).encode(), job_id)
+
+
+def test_run_generates_exports_and_describes_every_file(models, tmp_path):
+    req = request(formats=["usd", "bvh"], gravity=-1.62, wind=[3, 0], seed=4)
+    calls = []
+    result = pipeline.run(req, tmp_path, lambda *a: calls.append(a), models_dir=models)
+    assert sorted(o["path"] for o in result["outputs"]) == ["job.bvh", "job.usda"]
+    for o in result["outputs"]:
+        data = (tmp_path / o["path"]).read_bytes()
+        assert o["bytes"] == len(data) and o["sha256"] == hashlib.sha256(data).hexdigest()
+    assert result["request"] == req.to_dict() and result["request"]["wind"] == [3.0, 0.0]
+    assert result["samples"][0]["frames"] == 30 and result["samples"][0]["meta"]["model"] == NAME
+    assert result["verification"] is None and result["metrics"] is None
+    assert set(result["timings"]) == {"generate_s", "verify_s", "export_s", "total_s"}
+    assert result["versions"]["numpy"] == np.__version__
+    stages = [c[0] for c in calls]
+    assert stages[0] == "generate" and stages[-1] == "export" and ("generate", 5, 5) in calls
+    json.dumps(result, allow_nan=False)  # JSON-ready as it is
+
+    from exporters.bvh import read
+    from pxr import Usd
+
+    clip = read(tmp_path / "job.bvh")
+    assert clip.values.shape[0] == 30 and abs(clip.frame_time - 1 / 20) < 1e-6
+    stage = Usd.Stage.Open(str(tmp_path / "job.usda"))
+    assert stage.GetEndTimeCode() - stage.GetStartTimeCode() == 29
+
+
+def test_run_is_the_generator_plus_the_exporter_and_nothing_else(models, tmp_path):
+    """Oracle: the pipeline's BVH equals generate() + write_bvh() called by hand with the request's values."""
+    import exporters
+    from simdiff.generation import generate
+
+    req = request(formats=["bvh"], gravity=-3.7, wind=[-2, 1.5], seed=11, alpha=0.5, guidance=3.0, units="cm")
+    pipeline.run(req, tmp_path / "a", models_dir=models)
+    [motion] = generate("a person jumps forward", gravity=-3.7, wind=(-2, 1.5), alpha=0.5, seconds=1.5, seed=11,
+                        sampler="ddim:5", guidance=3.0, model=models / NAME / "model.pt")
+    exporters.write_bvh(motion, tmp_path / "b.bvh", scale=100.0)
+    assert (tmp_path / "a" / "job.bvh").read_bytes() == (tmp_path / "b.bvh").read_bytes()
+    other = request(formats=["bvh"], gravity=-9.81, wind=[-2, 1.5], seed=11, alpha=0.5, guidance=3.0, units="cm")
+    pipeline.run(other, tmp_path / "c", models_dir=models)
+    assert (tmp_path / "c" / "job.bvh").read_bytes() != (tmp_path / "b.bvh").read_bytes()  # gravity reaches it
+
+
+def test_several_samples_get_numbered_files(models, tmp_path):
+    result = pipeline.run(request(formats=["bvh"], num_samples=3, name="take"), tmp_path, models_dir=models)
+    assert sorted(o["path"] for o in result["outputs"]) == ["take_0.bvh", "take_1.bvh", "take_2.bvh"]
+    assert len({o["sha256"] for o in result["outputs"]}) == 3
+
+
+def test_unknown_model_name_lists_what_exists(models, tmp_path):
+    with pytest.raises(ConfigError, match=r"unknown model 'nope'.*tiny-test"):
+        pipeline.run(request(model="nope"), tmp_path, models_dir=models)
+
+
+def test_write_result_is_atomic_json(tmp_path):
+    path = pipeline.write_result(tmp_path, {"a": np.float32(1.5), "b": (1, 2), "c": float("nan")})
+    assert json.loads(path.read_text()) == {"a": 1.5, "b": [1, 2], "c": None}
+    assert [p.name for p in tmp_path.iterdir()] == ["result.json"]
+
+
+def test_export_cli_runs_files_folders_and_jsonl_and_reports_failures(models, tmp_path, capsys):
+    reqs = tmp_path / "reqs"
+    reqs.mkdir()
+    (reqs / "one.json").write_text(json.dumps({"prompt": "a person walks", **FAST, "formats": ["bvh"]}))
+    (reqs / ".hidden.json").write_text("{}")
+    (reqs / "bad.json").write_text(json.dumps({"prompt": "walk", "gravity": 7}))
+    batch = tmp_path / "batch.jsonl"
+    batch.write_text(json.dumps({"prompt": "a person waves", **FAST, "formats": ["bvh"]}) + "\n\n"
+                     + json.dumps({"prompt": "a person sits", **FAST, "formats": ["bvh"], "name": "sit"}) + "\n")
+    out = tmp_path / "out"
+    code = export_cli.main([str(reqs), str(batch), "--out", str(out), "--models", str(models), "--seed", "2"])
+    text = capsys.readouterr().out
+    assert code == 1  # one job failed
+    assert sorted(p.name for p in out.iterdir()) == ["batch-1", "one", "sit"]
+    assert "bad" in text and "$.gravity" in text and "3 done, 1 failed" in text
+    for job in ("one", "batch-1", "sit"):
+        assert str(out / job) in text
+        result = json.loads((out / job / "result.json").read_text())
+        assert result["request"]["seed"] == 2  # the flag overrode every request
+    # the CLI and pipeline.run are one code path: same request, same bytes
+    direct = pipeline.run(request("one", prompt="a person walks", formats=["bvh"], seed=2), tmp_path / "d",
+                          models_dir=models)
+    assert json.loads((out / "one" / "result.json").read_text())["outputs"][0]["sha256"] == \
+        direct["outputs"][0]["sha256"]
+
+
+def test_export_cli_from_flags_and_refusing_to_overwrite(models, tmp_path, capsys):
+    args = ["--prompt", "a person jumps", "--gravity", "-1.62", "--wind", "1,0", "--seconds", "1", "--formats",
+            "bvh", "--no-verify", "--sampler", "ddim:5", "--model", NAME, "--models", str(models), "--out",
+            str(tmp_path)]
+    assert export_cli.main(args) == 0
+    result = json.loads((tmp_path / "a-person-jumps" / "result.json").read_text())
+    assert result["request"]["gravity"] == -1.62 and result["request"]["wind"] == [1.0, 0.0]
+    assert result["request"]["frames"] == 20 and result["request"]["verify"] is False
+    assert export_cli.main(args) == 1 and "--overwrite" in capsys.readouterr().out
+    assert export_cli.main([*args, "--overwrite"]) == 0
+    assert export_cli.main([]) == 2
