@@ -1,0 +1,79 @@
+"""``simdiff-dataset``: build the built-in motion library, or a simulator-augmented dataset from any source.
+
+Examples:
+  simdiff-dataset library --out datasets/library                    # 1,500 clips, seed 0
+  simdiff-dataset library --out /tmp/lib --clips 100 --seed 3
+  simdiff-dataset augment datasets/library --out datasets/binary --setting binary
+  simdiff-dataset augment datasets/library --out datasets/diverse --setting diverse --conditions 30 --mode fast
+  simdiff-dataset augment HumanML3D/ --out aug --setting diverse --ray           # on a running Ray cluster
+  simdiff-dataset sheet --out docs/library_families.png                          # contact sheet of every family
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import logging
+import sys
+
+from simdiff.errors import SimDiffError
+
+
+def _parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(prog="simdiff-dataset", description=__doc__.split("\n")[0],
+                                epilog=__doc__.split("\n", 2)[2], formatter_class=argparse.RawDescriptionHelpFormatter)
+    sub = p.add_subparsers(dest="command", required=True)
+    lib = sub.add_parser("library", help="write the built-in motion library in the HumanML3D folder format")
+    lib.add_argument("--out", required=True, help="output folder (created)")
+    lib.add_argument("--clips", type=int, default=None, help="number of clips (default 1500)")
+    lib.add_argument("--seed", type=int, default=0, help="library seed (same seed, same files)")
+    aug = sub.add_parser("augment", help="replay a dataset in the simulator under Earth or randomised physics")
+    aug.add_argument("src", help="source dataset folder (HumanML3D layout: the library or HumanML3D itself)")
+    aug.add_argument("--out", required=True, help="output folder (created; re-running resumes)")
+    aug.add_argument("--setting", required=True, choices=("binary", "diverse"))
+    aug.add_argument("--conditions", type=int, default=30, help="environments per clip in the diverse setting")
+    aug.add_argument("--mode", choices=("fast", "quality"), default="quality", help="physics projection mode")
+    aug.add_argument("--dl2-space", choices=("normalised", "raw"), default="normalised",
+                     help="feature space of the d_L2 filter (normalised with the source's Mean/Std, or raw)")
+    aug.add_argument("--dl2-max", type=float, default=7.0, help="keep rollouts with d_L2 <= this")
+    aug.add_argument("--split", action="append", default=None, help="source split(s) to augment (default all)")
+    aug.add_argument("--limit", type=int, default=None, help="augment only the first N source clips")
+    aug.add_argument("--seed", type=int, default=0)
+    aug.add_argument("--workers", type=int, default=None, help="local processes (default: CPU count)")
+    aug.add_argument("--ray", nargs="?", const="auto", default=None, metavar="ADDRESS",
+                     help="run on a Ray cluster (ADDRESS, or 'auto' / a fresh local instance when omitted)")
+    sheet = sub.add_parser("sheet", help="render a contact sheet PNG of every library family")
+    sheet.add_argument("--out", required=True)
+    sheet.add_argument("--seed", type=int, default=0)
+    return p
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = _parser().parse_args(argv)
+    logging.basicConfig(level=logging.INFO, format="%(levelname)s %(name)s: %(message)s")
+    try:
+        if args.command == "library":
+            from simdiff.data.library import build_library
+            from simdiff.data.library.build import DEFAULT_CLIPS
+
+            summary = build_library(args.out, DEFAULT_CLIPS if args.clips is None else args.clips, args.seed)
+        elif args.command == "sheet":
+            from simdiff.data.library.sheet import contact_sheet
+
+            summary = {"png": str(contact_sheet(args.out, seed=args.seed))}
+        else:
+            from simdiff.data.augment import AugmentConfig, augment
+
+            cfg = AugmentConfig(setting=args.setting, conditions=args.conditions, mode=args.mode,
+                                dl2_space=args.dl2_space, dl2_max=args.dl2_max, seed=args.seed,
+                                splits=tuple(args.split) if args.split else None, limit=args.limit)
+            summary = augment(args.src, args.out, cfg, workers=args.workers, ray_address=args.ray)
+            summary = summary.to_dict()
+    except SimDiffError as exc:
+        print(f"simdiff-dataset: error: {exc}", file=sys.stderr)
+        return 2
+    print(json.dumps(summary, indent=1))
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
