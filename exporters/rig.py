@@ -1,7 +1,7 @@
 """The exported rig: a standard joint hierarchy (a joint's rotation turns its children) fitted to a Motion.
 
-HumanML3D's rotations are per *bone* and accumulate along kinematic chains (the arm chains start from the root's
-rotation, skipping the spine), which no DCC understands. Every exporter therefore converts a Motion to this rig:
+``simdiff.ik``'s rotations are per *bone* (``q[j]`` turns the bone that ends at joint j, so the hips and collars
+each have their own), which no DCC rig can hold. Every exporter therefore converts a Motion to this rig:
 
 * rest pose: HumanML3D's raw bone directions times the motion's median bone lengths (arms straight down, facing
   +Z, +X the body's left), except the two branching joints: the pelvis (hips, spine) and spine3 (neck, collars)
@@ -23,7 +23,7 @@ from scipy.spatial.transform import Rotation
 
 from simdiff import Motion
 from simdiff.errors import ExportError
-from simdiff.skeleton import JOINT_NAMES, KINEMATIC_CHAINS, NUM_JOINTS, PARENTS, RAW_OFFSETS, bone_lengths, children
+from simdiff.skeleton import JOINT_NAMES, NUM_JOINTS, PARENTS, RAW_OFFSETS, bone_lengths, children
 
 #: Mixamo-style names (no ``mixamorig:`` prefix: a colon is not allowed in USD prim names).
 MIXAMO_NAMES: tuple[str, ...] = (
@@ -100,17 +100,14 @@ def canonical(q: np.ndarray) -> np.ndarray:
     return q
 
 
-# ---------------------------------------------------------------- HumanML3D chain convention
+# ---------------------------------------------------------------- simdiff.ik's per-bone convention
 
-def hml_world_rotations(local: np.ndarray) -> np.ndarray:
-    """World rotation of each bone from HumanML3D local rotations, accumulated along the kinematic chains."""
+def bone_world_rotations(local: np.ndarray) -> np.ndarray:
+    """World rotation of each bone from ``simdiff.ik`` local rotations: W[j] = W[parent(j)] * q[j]."""
     world = np.empty_like(local)
     world[:, 0] = local[:, 0]
-    for chain in KINEMATIC_CHAINS:
-        acc = local[:, 0]
-        for joint in chain[1:]:
-            acc = qmul(acc, local[:, joint])
-            world[:, joint] = acc
+    for joint in range(1, NUM_JOINTS):
+        world[:, joint] = qmul(world[:, PARENTS[joint]], local[:, joint])
     return world
 
 
@@ -252,13 +249,13 @@ def build_rig(motion: Motion, *, names: Naming = "smpl") -> Rig:
         offsets[list(triad)] = rest
         world[:, centre] = quat_from_matrix(frame)
 
-    reference = hml_world_rotations(reference_rotations(motion))
+    reference = bone_world_rotations(reference_rotations(motion))
     for j in range(1, NUM_JOINTS):
         kids = children(j)
         if j in TRIADS or not kids:
             continue
         (child,) = kids
-        ref = reference[:, child]  # HumanML3D's rotation of the bone j -> child
+        ref = reference[:, child]  # simdiff.ik's rotation of the bone j -> child
         bone = p[:, child] - p[:, j]
         pointing = qrot(ref, np.broadcast_to(offsets[child], bone.shape))
         ok = (np.linalg.norm(bone, axis=-1) > _MIN_BONE)[:, None]

@@ -1,8 +1,8 @@
 """Motions for the exporter tests: a synthetic rigid walk (exactly representable by every format) and real mocap.
 
-``reference_rotations`` is HumanML3D's inverse kinematics written out plainly (FACTS.md section 1: shortest arc
-from the raw bone direction to the bone, local = inverse(accumulated) x that, accumulated along each chain); it
-gives Motions their rotations where ``simdiff.ik`` is not importable.
+``reference_rotations`` is a plain inverse kinematics in ``simdiff.ik``'s convention (per-bone rotations,
+accumulated down the parent tree) with shortest-arc twist; it gives the golden-file motion fixed rotations that do
+not move when ``simdiff.ik``'s twist heuristics change.
 """
 from __future__ import annotations
 
@@ -11,7 +11,7 @@ import pytest
 from scipy.spatial.transform import Rotation
 
 from simdiff import Motion
-from simdiff.skeleton import KINEMATIC_CHAINS, PARENTS, RAW_OFFSETS
+from simdiff.skeleton import PARENTS, RAW_OFFSETS
 
 
 def _qmul(a, b):
@@ -19,18 +19,17 @@ def _qmul(a, b):
 
 
 def reference_rotations(joints: np.ndarray) -> np.ndarray:
-    """HumanML3D-convention local rotations (T, 22, 4), w first, computed the slow obvious way."""
+    """``simdiff.ik``-convention local rotations (T, 22, 4), w first, the slow obvious way: each bone's world
+    rotation is the shortest arc from its raw direction, local = inverse(parent bone's world) x world."""
     frames = len(joints)
-    quats = np.zeros((frames, 22, 4))
-    quats[..., 0] = 1.0
-    for chain in KINEMATIC_CHAINS:
-        acc = quats[:, 0]
-        for parent, child in zip(chain[:-1], chain[1:]):
-            bone = joints[:, child] - joints[:, parent]
-            world = np.array([_between(RAW_OFFSETS[child], b) for b in bone])
-            local = _qmul(acc * [1, -1, -1, -1], world)
-            quats[:, child] = local
-            acc = _qmul(acc, local)
+    world = np.zeros((frames, 22, 4))
+    world[..., 0] = 1.0
+    quats = world.copy()
+    for child in range(1, 22):
+        parent = PARENTS[child]
+        bone = joints[:, child] - joints[:, parent]
+        world[:, child] = np.array([_between(RAW_OFFSETS[child], b) for b in bone])
+        quats[:, child] = _qmul(world[:, parent] * [1, -1, -1, -1], world[:, child])
     return quats
 
 
