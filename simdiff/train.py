@@ -48,6 +48,7 @@ class TrainConfig:
 
     pad_to: "max" pads every batch to 196 frames as MDM does; "batch" crops the batch to its longest clip
     (faster on a CPU; frames past a clip's end stay zero and masked out of the loss either way).
+    min_frames: shortest clip the loader keeps (MDM's 40; lower it for short mocap clips).
     """
 
     data: str
@@ -70,6 +71,7 @@ class TrainConfig:
     log_every: int = 25
     seed: int = 0
     pad_to: str = "max"
+    min_frames: int = 40
     precision: str = "fp32"
     num_workers: int = 0
     resume: bool = False
@@ -84,7 +86,7 @@ class TrainConfig:
             raise ConfigError(f"pad_to: expected one of {', '.join(PAD_MODES)}, got {self.pad_to!r}")
         if self.precision not in ("fp32", "bf16"):
             raise ConfigError(f"precision: expected fp32 or bf16, got {self.precision!r}")
-        for name in ("steps", "batch_size", "log_every"):
+        for name in ("steps", "batch_size", "log_every", "min_frames"):
             value = getattr(self, name)
             if isinstance(value, bool) or not isinstance(value, int) or value < 1:
                 raise ConfigError(f"{name}: expected an integer >= 1, got {value!r}")
@@ -200,8 +202,7 @@ def train(config: TrainConfig, progress: Callable[[int, int, float], Any] | None
     if rank == 0:
         out.mkdir(parents=True, exist_ok=True)
 
-    dataset = HumanML3D(config.data, config.split,
-                        stats_dir=config.stats_dir) if config.stats_dir else HumanML3D(config.data, config.split)
+    dataset = HumanML3D(config.data, config.split, stats_dir=config.stats_dir, min_frames=config.min_frames)
     if config.mode == "adapters" and not dataset.has_phi:
         raise DatasetError(f"{config.data}: adapter training needs physics parameters per clip (phi/<id>.json)")
     sampler = DistributedSampler(dataset, num_replicas=world, rank=rank, shuffle=True,
@@ -277,6 +278,9 @@ def train(config: TrainConfig, progress: Callable[[int, int, float], Any] | None
         bar.close()  # type: ignore[union-attr]
         path = _save(config, out, model, optimizer, ema, step, history, mean_std)
     if distributed:
+        # DDP keeps replicas identical; log a checksum per rank so a launcher (or a test) can confirm it.
+        checksum = sum(float(p.detach().double().sum()) for p in trainable_parameters(model, config.mode))
+        log.info("rank %d/%d finished at step %d, parameter checksum %.10e", rank, world, step, checksum)
         dist.barrier()
     return TrainResult(step, history[-1][1] if history else float("nan"), path, [(s, l) for s, l, _ in history])
 

@@ -111,7 +111,10 @@ def test_ddp_two_cpu_processes_on_gloo_stay_in_sync(tiny_dataset, tmp_path):
            "--log-every", "1", "--pad-to", "batch", "--threads", "1"]
     proc = subprocess.run(cmd, env=env, capture_output=True, text=True, timeout=300)
     assert proc.returncode == 0, proc.stderr[-3000:]
-    assert "gloo" in proc.stderr or (out / "model.pt").is_file()
+    import re
+
+    sums = dict(re.findall(r"rank (\d)/2 finished at step 4, parameter checksum (\S+)", proc.stderr))
+    assert set(sums) == {"0", "1"} and sums["0"] == sums["1"], proc.stderr[-2000:]
     ckpt = load_checkpoint(out / "model.pt")
     assert ckpt.meta["steps"] == 4
     assert [int(r["step"]) for r in csv.DictReader(open(out / "loss.csv"))] == [1, 2, 3, 4]

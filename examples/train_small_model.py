@@ -1,0 +1,112 @@
+"""Train a small SimDiff backbone from your own motion clips (22-joint .npy files at 20 fps) and captions.
+
+This is how the provisional bundled model was made (see its MODEL_CARD.md): the clips become a HumanML3D-format
+folder (features through the official representation, left/right mirrored copies as HumanML3D adds them), then
+``simdiff-train`` trains on it.
+
+    python examples/train_small_model.py --joints-dir my_clips --captions captions.json --out runs/small \\
+        --stats-dir HumanML3D --minutes 25
+
+captions.json maps a clip's file stem to its captions: {"walk_01": ["a person walks forward", ...], ...}.
+Without --captions, the built-in captions for the shared CMU/DeepMimic clips are used.
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+
+from simdiff.data import folder
+from simdiff.motion import joints_to_features
+from simdiff.normalization import compute_stats
+from simdiff.skeleton import JOINT_NAMES
+
+#: Hand-written captions for the real clips shipped beside the project (shared/mocap/joints22).
+SHARED_CLIP_CAPTIONS = {
+    "cmu_02_01": ["a person walks forward", "someone walks straight ahead at a normal pace",
+                  "a man takes a few steps forward"],
+    "cmu_12_01": ["a person walks forward slowly", "someone walks ahead in a straight line",
+                  "a person strolls forward"],
+    "cmu_131_03": ["a person walks forward, hops on one foot and stops", "someone starts moving, hops, then stops",
+                   "a person hops forward on one leg and comes to a stop"],
+    "deepmimic_cartwheel": ["a person does a cartwheel", "someone turns a cartwheel to the side",
+                            "a person flips sideways over their hands"],
+    "deepmimic_dance_a": ["a person dances", "someone dances in place swinging their arms",
+                          "a person does a short dance"],
+    "deepmimic_jump": ["a person jumps forward", "someone jumps forward with both feet",
+                       "a person leaps ahead and lands"],
+    "deepmimic_spinkick": ["a person does a spinning kick", "someone spins and kicks with the right leg",
+                           "a person turns around and kicks"],
+}
+
+_SWAP = {"left": "right", "right": "left"}
+
+
+def mirror_joints(joints: np.ndarray) -> np.ndarray:
+    """Reflect across the YZ plane (x -> -x) and swap left/right joints, as HumanML3D's "M" clips do."""
+    names = list(JOINT_NAMES)
+    order = [names.index(n.replace("left", "#").replace("right", "left").replace("#", "right")) for n in names]
+    out = joints[:, order].copy()
+    out[..., 0] *= -1
+    return out
+
+
+def mirror_caption(text: str) -> str:
+    return " ".join(_SWAP.get(w, w) for w in text.split())
+
+
+def build_dataset(joints_dir: Path, captions: dict[str, list[str]], out: Path, stats_dir: Path | None) -> Path:
+    """Write a HumanML3D-format folder (features, captions, train split, Mean/Std) and return it."""
+    ids, feats = [], []
+    for stem, texts in sorted(captions.items()):
+        matches = sorted(joints_dir.glob(f"{stem}*.npy"))
+        if not matches:
+            raise SystemExit(f"--joints-dir: no {stem}*.npy in {joints_dir}")
+        joints = np.load(matches[0]).astype(np.float32)
+        for suffix, clip, lines in (("", joints, texts), ("M", mirror_joints(joints), [mirror_caption(t) for t in texts])):
+            clip_id = f"{suffix}{stem}"
+            f = joints_to_features(clip)
+            folder.write_npy(out / folder.JOINTS_DIR / f"{clip_id}.npy", clip)
+            folder.write_npy(out / folder.FEATURES_DIR / f"{clip_id}.npy", f)
+            folder.write_captions(out / folder.TEXTS_DIR / f"{clip_id}.txt",
+                                  [folder.Caption(t, tuple(f"{w}/OTHER" for w in t.split())) for t in lines])
+            ids.append(clip_id)
+            feats.append(f)
+    if stats_dir is not None:
+        mean, std = folder.load_stats_files(stats_dir)
+    else:
+        mean, std = compute_stats(feats)
+    folder.write_npy(out / "Mean.npy", mean)
+    folder.write_npy(out / "Std.npy", std)
+    folder.write_split(out, "train", ids)
+    return out
+
+
+def main(argv: list[str] | None = None) -> int:
+    p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("--joints-dir", type=Path, required=True, help="folder of (T,22,3) .npy clips at 20 fps")
+    p.add_argument("--captions", type=Path, help="JSON: clip stem -> list of captions")
+    p.add_argument("--out", type=Path, required=True, help="run folder (dataset/ and model/ go inside)")
+    p.add_argument("--stats-dir", type=Path, help="Mean.npy/Std.npy to normalise with (default: computed)")
+    p.add_argument("--minutes", type=float, default=25.0)
+    p.add_argument("--steps", type=int, default=100000)
+    p.add_argument("--threads", type=int, default=1)
+    args, extra = p.parse_known_args(argv)
+    captions = json.loads(args.captions.read_text()) if args.captions else SHARED_CLIP_CAPTIONS
+    data = build_dataset(args.joints_dir, captions, args.out / "dataset", args.stats_dir)
+    cmd = [sys.executable, "-m", "simdiff.cli.train", "--data", str(data), "--out", str(args.out / "model"),
+           "--latent-dim", "256", "--layers", "4", "--ff-size", "512", "--heads", "4", "--batch-size", "16",
+           "--pad-to", "batch", "--min-frames", "24", "--steps", str(args.steps), "--max-minutes", str(args.minutes),
+           "--lr", "2e-4", "--ema", "0.999", "--checkpoint-minutes", "5", "--log-every", "50",
+           "--threads", str(args.threads), "--meta", json.dumps({"provisional": True, "data": "shared mocap clips"}),
+           *extra]
+    print(" ".join(cmd), flush=True)
+    return subprocess.call(cmd)
+
+
+if __name__ == "__main__":
+    sys.exit(main())
