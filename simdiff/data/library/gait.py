@@ -136,7 +136,8 @@ def locomote(path: GroundPath, gait: Gait, *, stop: bool = False) -> Tracks:
     heading = np.interp(t, fine, yaw)
     moving = np.clip(np.interp(t, fine, active), 0, 1)
     cyc = 2 * np.pi * phi_frames
-    sway = gait.sway * moving * np.cos(cyc - np.pi * gait.duty)
+    # lateral shift over the stance foot (walks only: in a run's flight the pelvis must move ballistically)
+    sway = 0.0 if running else gait.sway * moving * np.cos(cyc - np.pi * gait.duty)
     root = np.stack([root_xz[:, 0] + sway * np.cos(heading), np.zeros(frames), root_xz[:, 1] - sway * np.sin(heading)], -1)
     flight = ~(stance["left"] | stance["right"])
     if running:

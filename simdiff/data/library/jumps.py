@@ -139,8 +139,9 @@ def jump_tracks(frames: int, plan: JumpPlan, heading: float = 0.0) -> Tracks:
     swing = np.zeros(frames)
     for i, c in enumerate(plan.contacts):
         if i + 1 < len(plan.contacts):
-            swing -= 0.7 * bump(t, c.start, c.end)
-            swing += 1.3 * bump(t, c.end - 0.12, plan.contacts[i + 1].start + 0.05)
+            gain = min(1.0, (c.end - c.start) / 0.5)  # quick bounces (skips, jacks) swing the arms less
+            swing -= 0.7 * gain * bump(t, c.start, c.end)
+            swing += 1.3 * gain * bump(t, c.end - 0.12, plan.contacts[i + 1].start + 0.05)
     tr.spine[:, 0] = 0.15 * np.maximum(-swing, 0) + 0.08 * (STAND_HEIGHT - root[:, 1]).clip(0) / 0.1
     tr.pelvis[:, 0] = 0.5 * tr.spine[:, 0]
     for side in SIDES:

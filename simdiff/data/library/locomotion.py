@@ -12,12 +12,16 @@ from simdiff.data.library.gait import Gait, GroundPath, locomote, straight_path
 
 
 def _walk_cadence(speed: float) -> float:
-    return speed / (0.3 + 0.28 * speed)  # step length grows with speed (about 0.67 m at 1.3 m/s)
+    return speed / (0.35 + 0.22 * speed)  # step length grows with speed (about 0.64 m at 1.3 m/s)
+
+
+def _walk_duty(speed: float) -> float:
+    return 0.66 - 0.04 * speed  # faster walks spend less of the cycle on each foot
 
 
 def _speed_word(speed: float, slow: float, fast: float, rng: np.random.Generator) -> str:
     if speed < slow:
-        return str(rng.choice(["slowly", "slowly", "casually", "calmly"]))
+        return str(rng.choice(["slowly", "slowly", "steadily"]))
     if speed > fast:
         return str(rng.choice(["quickly", "briskly", "fast"]))
     return ""
@@ -51,10 +55,11 @@ def _straight(rng: np.random.Generator, name: str, speed: float, gait: Gait, dir
 
 @family("walk")
 def walk(rng: np.random.Generator) -> FamilyClip:
-    speed = float(rng.uniform(0.7, 1.8))
+    speed = float(rng.uniform(0.7, 1.6))
     style = str(rng.choice(["swing", "swing", "swing", "hands_on_hips", "arms_still"]))
     first = str(rng.choice(SIDES))
-    gait = Gait(cadence=_walk_cadence(speed), arm_swing=float(rng.uniform(0.2, 0.45)) * min(speed, 1.4), first=first)
+    gait = Gait(cadence=_walk_cadence(speed), duty=_walk_duty(speed), arm_swing=float(rng.uniform(0.2, 0.45)) * min(speed, 1.4),
+                first=first)
     tr, params = _straight(rng, "walk", speed, gait, 0.0, can_stop=True)
     _arm_style(tr, style)
     params.update(arm_style=style, first_foot=first)
@@ -75,24 +80,24 @@ def walk(rng: np.random.Generator) -> FamilyClip:
 
 @family("jog")
 def jog(rng: np.random.Generator) -> FamilyClip:
-    speed = float(rng.uniform(2.0, 3.0))
-    gait = Gait(cadence=float(rng.uniform(2.5, 2.8)), duty=0.43, height=PELVIS_REACH - 0.05, lift=0.12, heel_lift=0.6,
+    speed = float(rng.uniform(2.0, 2.8))
+    gait = Gait(cadence=float(rng.uniform(2.6, 2.8)), duty=0.4, height=PELVIS_REACH - 0.07, lift=0.12, heel_lift=0.6,
                 lean=0.1, arm_swing=0.5, elbow=1.4, bob=0.0, first=str(rng.choice(SIDES)))
     tr, params = _straight(rng, "jog", speed, gait, 0.0, can_stop=False)
     t = ["{subj} jogs forward", "{subj} is jogging forward {adv}", "{subj} jogs in a straight line/NOUN",
          "{subj} runs/run/VERB forward slowly", "{subj} jogs forward at a steady/ADJ pace"]
-    return FamilyClip(tr, params, make_captions(t, {"adv": _speed_word(speed, 2.3, 2.7, rng)}, rng, 3))
+    return FamilyClip(tr, params, make_captions(t, {"adv": _speed_word(speed, 2.2, 2.6, rng)}, rng, 3))
 
 
 @family("run")
 def run(rng: np.random.Generator) -> FamilyClip:
-    speed = float(rng.uniform(3.0, 4.5))
-    gait = Gait(cadence=float(rng.uniform(2.8, 3.1)), duty=0.36, height=PELVIS_REACH - 0.06, lift=0.2, heel_lift=0.7,
+    speed = float(rng.uniform(3.0, 4.0))
+    gait = Gait(cadence=float(rng.uniform(2.9, 3.1)), duty=0.3, height=PELVIS_REACH - 0.09, lift=0.2, heel_lift=0.7,
                 lean=0.18, arm_swing=0.75, elbow=1.5, bob=0.0, first=str(rng.choice(SIDES)))
     tr, params = _straight(rng, "run", speed, gait, 0.0, can_stop=False)
     t = ["{subj} runs forward", "{subj} runs forward {adv}", "{subj} is running forward", "{subj} sprints forward",
          "{subj} runs in a straight line/NOUN", "{subj} runs fast"]
-    return FamilyClip(tr, params, make_captions(t, {"adv": _speed_word(speed, 3.4, 4.0, rng)}, rng, 3))
+    return FamilyClip(tr, params, make_captions(t, {"adv": _speed_word(speed, 3.3, 3.7, rng)}, rng, 3))
 
 
 @family("walk_backwards")
@@ -196,7 +201,7 @@ def walk_circle(rng: np.random.Generator) -> FamilyClip:
     theta = sign * dist / radius
     xz = np.stack([sign * radius * (1 - np.cos(theta)), radius * np.sin(np.abs(theta))], -1)
     path = GroundPath(xz=xz, yaw=theta, active=path0.active)
-    gait = Gait(cadence=_walk_cadence(speed), arm_swing=0.3)
+    gait = Gait(cadence=_walk_cadence(speed), duty=_walk_duty(speed), arm_swing=0.3)
     tr = locomote(path, gait)
     laps = dist[-1] / (2 * np.pi * radius)
     params = {"radius": round(radius, 3), "side": side, "speed": round(speed, 3), "laps": round(float(laps), 2), "seconds": frames / 20}
