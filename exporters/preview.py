@@ -130,8 +130,10 @@ def write(motion: Motion, path: str | Path, *, size: int = 320, columns: int = 4
     images = render_frames(motion, size=size)
     with atomic_path(path) as tmp:
         if suffix == ".gif":
-            palette = [im.quantize(colors=32, method=Image.Quantize.MEDIANCUT) for im in images]
-            palette[0].save(tmp, format="GIF", save_all=True, append_images=palette[1:],
+            # One palette for the clip (the colours never change): faster than quantising every frame afresh.
+            palette = images[0].quantize(colors=32, method=Image.Quantize.MEDIANCUT)
+            indexed = [im.quantize(palette=palette, dither=Image.Dither.NONE) for im in images]
+            indexed[0].save(tmp, format="GIF", save_all=True, append_images=indexed[1:],
                             duration=round(1000.0 / motion.fps), loop=0, optimize=True)
         else:
             iio.imwrite(tmp, np.stack([np.asarray(im) for im in images]), fps=motion.fps, codec="libx264")
