@@ -174,8 +174,9 @@ def _retarget(joints: np.ndarray) -> np.ndarray:
     return _chain_fk(_chain_ik(joints, root_quat), root, _TARGET_OFFSETS)
 
 
-def _canonical(joints: Any, official: bool) -> np.ndarray:
-    positions = _retarget(_check_joints(joints))
+def _canonical(joints: Any, official: bool, retarget: bool = True) -> np.ndarray:
+    positions = _check_joints(joints)
+    positions = _retarget(positions) if retarget else positions.astype(np.float64)
     positions[:, :, 1] -= positions.min(axis=0).min(axis=0)[1]  # floor at the lowest joint of the clip
     positions = positions - positions[0, 0] * np.array([1, 0, 1])  # frame-0 root x, z at the origin
     if official:  # face +Z by frame 0's raw forward (correct hip order)
@@ -186,10 +187,14 @@ def _canonical(joints: Any, official: bool) -> np.ndarray:
     return rot.quat_rotate(face.astype(_F32), positions.astype(_F32))
 
 
-def canonicalize(joints: Any, official: bool = True) -> np.ndarray:
+def canonicalize(joints: Any, official: bool = True, retarget: bool = True) -> np.ndarray:
     """Retarget to the template skeleton, put the floor at the lowest joint, move frame-0 root x, z to the origin
-    and turn the clip to face +Z at frame 0: (T, 22, 3) -> (T, 22, 3) float32, the frame the features live in."""
-    return _canonical(joints, official)
+    and turn the clip to face +Z at frame 0: (T, 22, 3) -> (T, 22, 3) float32, the frame the features live in.
+
+    ``retarget=False`` keeps the clip's own bone lengths (placement only). ``official=False`` faces +Z by the
+    smoothed forward direction the corrected feature IK uses (see ``joints_to_features``).
+    """
+    return _canonical(joints, official, retarget)
 
 
 def _foot_contacts(positions: np.ndarray) -> np.ndarray:
