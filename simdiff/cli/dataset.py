@@ -5,7 +5,7 @@ Examples:
   simdiff-dataset library --out /tmp/lib --clips 100 --seed 3
   simdiff-dataset augment datasets/library --out datasets/binary --setting binary
   simdiff-dataset augment datasets/library --out datasets/diverse --setting diverse --conditions 30 --mode fast
-  simdiff-dataset augment HumanML3D/ --out aug --setting diverse --ray           # on a running Ray cluster
+  simdiff-dataset augment HumanML3D/ --out aug --setting diverse --ray ray://head:10001   # on a Ray cluster
   simdiff-dataset sheet --out docs/library_families.png                          # contact sheet of every family
 """
 from __future__ import annotations
@@ -39,8 +39,8 @@ def _parser() -> argparse.ArgumentParser:
     aug.add_argument("--limit", type=int, default=None, help="augment only the first N source clips")
     aug.add_argument("--seed", type=int, default=0)
     aug.add_argument("--workers", type=int, default=None, help="local processes (default: CPU count)")
-    aug.add_argument("--ray", nargs="?", const="auto", default=None, metavar="ADDRESS",
-                     help="run on a Ray cluster (ADDRESS, or 'auto' / a fresh local instance when omitted)")
+    aug.add_argument("--ray", nargs="?", const="local", default=None, metavar="ADDRESS",
+                     help="run on a Ray cluster at ADDRESS (without ADDRESS: the local Ray, started if none runs)")
     sheet = sub.add_parser("sheet", help="render a contact sheet PNG of every library family")
     sheet.add_argument("--out", required=True)
     sheet.add_argument("--seed", type=int, default=0)
