@@ -7,7 +7,8 @@
   20 fps by slerp/lerp of the local transforms, then placed canonically (floor at the lowest joint, frame-0
   pelvis over the origin, facing +Z).
 - joints ``.npy`` (T, 22, 3) (or (T, J >= 22, 3) SMPL-family joints, first 22 kept), already in the HumanML3D frame.
-- our NPZ (keys ``joints`` (T, 22, 3) and ``fps``; optional ``text``, ``gravity``, ``wind``, ``alpha``, ``seed``).
+- our NPZ (keys ``joints`` (T, 22, 3) and ``fps``; optional ``text``, ``physics`` (JSON) or ``gravity`` / ``wind`` /
+  ``alpha``, ``seed``, and ``rotations`` with ``root``).
 - MDM's ``results.npy`` (a pickled dict: motion [N, 22, 3, T], text, lengths); ``sample=`` picks the clip, or
   ``load_mdm_results`` returns them all. It is a pickle: load only files you trust.
 
@@ -15,6 +16,7 @@ Every problem raises MocapFormatError naming the file.
 """
 from __future__ import annotations
 
+import json
 import logging
 import re
 from pathlib import Path
@@ -227,8 +229,10 @@ def _finish(path: str, joints: np.ndarray, canonical: bool, **fields: Any) -> Mo
         raise MocapFormatError(f"{path}: need at least 2 frames at {FPS} fps, got {len(joints)}")
     if not np.isfinite(joints).all():
         raise MocapFormatError(f"{path}: joint positions contain NaN or inf")
-    if canonical:
+    if canonical:  # moved joints no longer match stored rig rotations: let consumers derive them again
         joints = canonicalize(joints, retarget=False)
+        fields.pop("rotations", None)
+        fields.pop("root", None)
     try:
         return Motion(joints=joints, fps=FPS, **fields)
     except InvalidMotionError as exc:
@@ -273,6 +277,29 @@ def _check_joint_array(path: str, arr: Any, what: str) -> np.ndarray:
     return arr.astype(np.float64)
 
 
+def _npz_fields(path: str, data: Any) -> dict[str, Any]:
+    """Text and physics parameters: our exporter's ``text``, ``physics`` (JSON) and ``seed`` keys, or plain
+    ``gravity`` / ``wind`` / ``alpha`` arrays."""
+    fields: dict[str, Any] = {}
+    if "text" in data.files:
+        fields["text"] = str(data["text"].reshape(-1)[0]) if data["text"].size else ""
+    physics: dict[str, Any] = {}
+    if "physics" in data.files:
+        try:
+            physics = json.loads(str(data["physics"].reshape(-1)[0]))
+        except (ValueError, IndexError) as exc:
+            raise MocapFormatError(f"{path}: 'physics' must be JSON text, got {data['physics']!r}") from exc
+    for key in ("gravity", "alpha", "wind"):
+        if key in data.files and data[key].size:
+            physics[key] = data[key].reshape(-1).tolist() if key == "wind" else float(data[key].reshape(-1)[0])
+    for key in ("gravity", "alpha", "wind"):
+        if physics.get(key) is not None:
+            fields[key] = tuple(physics[key]) if key == "wind" else physics[key]
+    if "seed" in data.files and data["seed"].size:
+        fields["seed"] = int(data["seed"].reshape(-1)[0])
+    return fields
+
+
 def _load_npz(path: str, resample: str, canonical: bool, source_fps: float | None) -> Motion:
     try:
         data = np.load(path, allow_pickle=False)
@@ -285,16 +312,9 @@ def _load_npz(path: str, resample: str, canonical: bool, source_fps: float | Non
             raise MocapFormatError(f"{path}: NPZ has no 'joints' array (keys: {sorted(data.files)}){hint}")
         joints = _check_joint_array(path, data["joints"], "'joints'")
         fps = float(source_fps or (data["fps"].item() if "fps" in data.files else FPS))
-        fields: dict[str, Any] = {}
-        if "text" in data.files:
-            fields["text"] = str(data["text"].item() if data["text"].ndim == 0 else data["text"].reshape(-1)[0])
-        for key in ("gravity", "alpha"):
-            if key in data.files:
-                fields[key] = float(data[key].reshape(-1)[0])
-        if "seed" in data.files:
-            fields["seed"] = int(data["seed"].reshape(-1)[0])
-        if "wind" in data.files:
-            fields["wind"] = tuple(float(w) for w in data["wind"].reshape(-1))
+        fields = _npz_fields(path, data)
+        if fps == FPS and "rotations" in data.files and "root" in data.files:
+            fields["rotations"], fields["root"] = data["rotations"], data["root"]
     joints = _resample_positions(path, joints, fps, resample) if fps != FPS else joints
     return _finish(path, joints, canonical, meta={"source": path, "format": "npz", "source_fps": fps}, **fields)
 

@@ -294,6 +294,16 @@ def test_our_npz_with_fps_and_metadata(tmp_path):
     motion = load_motion(tmp_path / "m.npz")
     np.testing.assert_allclose(motion.joints, joints, atol=1e-6)
     assert motion.text == "a person walks" and motion.gravity == -9.81 and motion.wind == (1.0, 0.0) and motion.seed == 3
+    # The exporters' layout: physics as JSON text, an empty seed when unknown, rotations with root.
+    from simdiff.ik import joints_to_rotations
+
+    quats, root = joints_to_rotations(joints)
+    np.savez(tmp_path / "ours.npz", joints=joints, fps=np.float64(20), text=np.str_("walk"), seed=np.zeros(0, np.int64),
+             physics=np.str_('{"gravity": -3.7, "wind": [0.0, 2.0], "alpha": 0.1}'), rotations=quats, root=root)
+    motion = load_motion(tmp_path / "ours.npz")
+    assert (motion.gravity, motion.wind, motion.alpha, motion.seed, motion.text) == (-3.7, (0.0, 2.0), 0.1, None, "walk")
+    np.testing.assert_array_equal(motion.rotations, quats)
+    assert load_motion(tmp_path / "ours.npz", canonical=True).rotations is None
     np.savez(tmp_path / "amass.npz", poses=np.zeros((5, 156)), trans=np.zeros((5, 3)))
     with pytest.raises(MocapFormatError, match="no 'joints'.*SMPL body model"):
         load_motion(tmp_path / "amass.npz")
