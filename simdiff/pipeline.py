@@ -247,8 +247,8 @@ def _export(fmt: str, motion: Any, path: Path, request: Request) -> None:
         exporters.write_usd(motion, path, fps=request.fps, up_axis=request.up_axis, units=request.units)
     elif fmt == "bvh":  # BVH is Y-up by convention: up_axis applies to USD only
         exporters.write_bvh(motion, path, fps=request.fps, scale=BVH_SCALE[request.units])
-    elif fmt == "npz":
-        exporters.write_npz(motion, path)
+    elif fmt == "npz":  # NPZ keeps the motion's own frame and metres (its keys say so)
+        exporters.write_npz(motion, path, fps=request.fps)
     else:
         exporters.write_preview(motion, path)
 

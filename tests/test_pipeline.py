@@ -124,3 +124,23 @@ def test_export_cli_from_flags_and_refusing_to_overwrite(models, tmp_path, capsy
     assert export_cli.main(args) == 1 and "--overwrite" in capsys.readouterr().out
     assert export_cli.main([*args, "--overwrite"]) == 0
     assert export_cli.main([]) == 2
+
+
+def test_every_format_is_written_and_reads_back(models, tmp_path):
+    req = request(formats=["usd", "usdc", "usdz", "bvh", "npz", "preview"], name="all", fps=30, up_axis="Z")
+    result = pipeline.run(req, tmp_path, models_dir=models)
+    assert sorted(o["path"] for o in result["outputs"]) == ["all.bvh", "all.gif", "all.npz", "all.usda", "all.usdc",
+                                                           "all.usdz"]
+    with np.load(tmp_path / "all.npz", allow_pickle=False) as npz:
+        # 30 frames at 20 fps span 1.45 s: 44 frames at 30 fps
+        assert npz["joints"].shape == (44, 22, 3) and float(npz["fps"]) == 30.0
+        assert str(npz["text"]) == "a person jumps forward"
+    from pxr import Usd, UsdGeom
+
+    for name in ("all.usda", "all.usdc", "all.usdz"):
+        stage = Usd.Stage.Open(str(tmp_path / name))
+        assert UsdGeom.GetStageUpAxis(stage) == "Z" and stage.GetTimeCodesPerSecond() == 30
+    from PIL import Image
+
+    with Image.open(tmp_path / "all.gif") as gif:
+        assert gif.n_frames >= 2

@@ -44,16 +44,19 @@ def listing(folder: Path) -> list[str]:
 
 
 class DaemonProcess:
-    """``tests/watcher/mocap_job.py`` (the real simdiff-watch CLI with the mocap job) as a subprocess."""
+    """``tests/watcher/mocap_job.py`` (the real simdiff-watch CLI with the mocap job) as a subprocess; with
+    ``real=True`` the production ``simdiff-watch`` itself (``simdiff.pipeline.run``)."""
 
-    def __init__(self, root: Path, *args: str, env: dict[str, str] | None = None, log: Path | None = None):
+    def __init__(self, root: Path, *args: str, env: dict[str, str] | None = None, log: Path | None = None,
+                 real: bool = False):
         self.root = root
         self.log = log or root.parent / f"daemon-{time.monotonic_ns()}.log"
         full_env = {**os.environ, **(env or {})}
         full_env["PYTHONPATH"] = os.pathsep.join([str(REPO), full_env.get("PYTHONPATH", "")])
         self._fh = open(self.log, "wb")
         self.proc = subprocess.Popen(
-            [sys.executable, str(HERE / "mocap_job.py"), "--dir", str(root), *args],
+            [sys.executable, *(["-m", "watcher.cli"] if real else [str(HERE / "mocap_job.py")]), "--dir", str(root),
+             *args],
             stdout=self._fh, stderr=subprocess.STDOUT, env=full_env, cwd=REPO)
         wait_for(lambda: "watching" in self.text() or self.proc.poll() is not None, 30, "the daemon to start")
         assert self.proc.poll() is None, self.text()
@@ -95,8 +98,8 @@ def daemons(tmp_path: Path, clip_env: dict[str, str]):
     started: list[DaemonProcess] = []
     root = tmp_path / "hot"
 
-    def start(*args: str, env: dict[str, str] | None = None) -> DaemonProcess:
-        d = DaemonProcess(root, *args, env={**clip_env, **(env or {})})
+    def start(*args: str, env: dict[str, str] | None = None, real: bool = False) -> DaemonProcess:
+        d = DaemonProcess(root, *args, env={**clip_env, **(env or {})}, real=real)
         started.append(d)
         return d
 

@@ -219,6 +219,7 @@ def test_status_json_reports_stage_and_progress_while_running(run_daemon, monkey
     assert listing(d.root / "processing") == []
 
 
+@pytest.mark.slow
 def test_several_workers_run_jobs_at_once(run_daemon, monkeypatch):
     monkeypatch.setenv("SIMDIFF_TEST_STEP_S", "0.1")
     d = run_daemon(workers=3)

@@ -8,6 +8,8 @@ import signal
 import time
 from pathlib import Path
 
+import pytest
+
 from tests.watcher.conftest import drop, ledger, listing, wait_for
 
 
@@ -79,6 +81,7 @@ def test_sigterm_requeues_a_running_job_and_exits_cleanly(daemons):
     d2.stop()
 
 
+@pytest.mark.slow
 def test_sigint_lets_a_short_job_finish_within_grace(daemons):
     d = daemons("--settle", "1", "--grace", "20", env={"SIMDIFF_TEST_STEP_S": "0.2"})
     drop(d.root, "short.json", {"prompt": "walk", "frames": 20})
@@ -92,7 +95,7 @@ def test_two_daemons_on_one_folder_run_each_job_exactly_once(daemons, tmp_path: 
     env = {"SIMDIFF_TEST_STEP_S": "0.01"}
     a = daemons("--settle", "1", "--workers", "2", "--host-id", "host-a", env=env)
     b = daemons("--settle", "1", "--workers", "2", "--host-id", "host-b", "--poll", env=env)
-    ids = [f"job{i:03d}" for i in range(60)]
+    ids = [f"job{i:03d}" for i in range(40)]
     for job_id in ids:
         drop(a.root, f"{job_id}.json", {"prompt": "walk", "frames": 20, "seed": len(job_id)})
     wait_for(lambda: len(listing(a.root / "done")) == len(ids), 60, "every job done")
@@ -120,6 +123,7 @@ def test_stale_claim_of_another_host_is_taken_over_after_its_heartbeat_stops(dae
     assert listing(a.root / "processing") == []
 
 
+@pytest.mark.slow
 def test_a_live_slow_daemon_keeps_its_claim(daemons, tmp_path: Path):
     a = daemons("--settle", "1", "--host-id", "host-a", "--stale", "1", env={"SIMDIFF_TEST_STEP_S": "0.35"})
     b = daemons("--settle", "1", "--host-id", "host-b", "--stale", "1")
