@@ -9,8 +9,9 @@ It plugs into :func:`simdiff.diffusion.sample` as its ``x0_hook``. Steps are res
 
 Frames: the representation drops the last frame (T joints give T-1 features), so the projected joints get one
 frame appended by constant-velocity extrapolation before re-encoding, keeping T feature frames. Frames past a
-sample's length are left as the model predicted them. The simulated motion is used whether or not the humanoid
-stayed up (that is what the projection says is physical); each projection's report is kept in ``records``.
+sample's length are left as the model predicted them. By default the simulated motion is used whether or not the
+humanoid stayed up (that is what the projection says is physical, as in PhysDiff); ``require_tracked=True`` keeps the
+model's x0 instead where the rollout lost the motion. Each projection's report is kept in ``records``.
 """
 from __future__ import annotations
 
@@ -58,11 +59,12 @@ class PhysicsProjectionHook:
     x0 is MDM's layout [B, 263, 1, T] of normalised features; ``mean``/``std`` ([263]) undo the normalisation;
     ``lengths`` ([B], default T) are the valid frames of each sample. ``project`` is the projection operator,
     ``project(joints, env, mode=, seed=) -> result with .joints, .success, .tracked, .reason``
-    (default :func:`simdiff.physics.project`).
+    (default :func:`simdiff.physics.project`). ``require_tracked=True`` keeps the model's x0 where the humanoid
+    fell or lost the motion, instead of using the failed rollout (PhysDiff's way, and the default).
     """
 
     def __init__(self, env: Any, mean: Any, std: Any, steps: Sequence[int], *, lengths: Sequence[int] | None = None,
-                 mode: str = "quality", seed: int = 0,
+                 mode: str = "quality", seed: int = 0, require_tracked: bool = False,
                  project: Callable[..., Any] | None = None) -> None:
         if project is None:  # imported here: MuJoCo loads only when PhysDiff is used
             from simdiff.physics import project
@@ -75,6 +77,7 @@ class PhysicsProjectionHook:
         self.lengths = None if lengths is None else [int(n) for n in lengths]
         self.mode = mode
         self.seed = seed
+        self.require_tracked = require_tracked
         self.project = project
         self.records: list[ProjectionRecord] = []
 
@@ -117,6 +120,8 @@ class PhysicsProjectionHook:
             return None
         self.records.append(ProjectionRecord(index, t, b, bool(result.success), bool(result.tracked),
                                              str(result.reason), time.perf_counter() - start))
+        if self.require_tracked and not result.tracked:
+            return None
         return projected
 
 
@@ -124,7 +129,7 @@ def physdiff_sample(denoiser: Callable[[torch.Tensor, torch.Tensor], torch.Tenso
                     mean: Any, std: Any, sampler: str | Sampler = "ddim50",
                     generator: torch.Generator | None = None, *, lengths: Sequence[int] | None = None,
                     steps: Sequence[int] | None = None, mode: str = "quality", seed: int = 0,
-                    progress: Callable[[int, int], Any] | None = None,
+                    require_tracked: bool = False, progress: Callable[[int, int], Any] | None = None,
                     **sample_kwargs: Any) -> tuple[torch.Tensor, PhysicsProjectionHook]:
     """Sample with PhysDiff's projection at ``steps`` (default :func:`projection_steps`); returns the final
     normalised sample and the hook (its ``records`` and ``projection_seconds`` report each projection)."""
@@ -134,6 +139,7 @@ def physdiff_sample(denoiser: Callable[[torch.Tensor, torch.Tensor], torch.Tenso
     bad = [s for s in steps if not 0 <= int(s) < sampler.num_steps]
     if bad:
         raise ConfigError(f"PhysDiff steps: {bad} are not steps of {sampler.name!r} (0..{sampler.num_steps - 1})")
-    hook = PhysicsProjectionHook(env, mean, std, steps, lengths=lengths, mode=mode, seed=seed)
+    hook = PhysicsProjectionHook(env, mean, std, steps, lengths=lengths, mode=mode, seed=seed,
+                                 require_tracked=require_tracked)
     out = sample(denoiser, shape, sampler, generator, progress=progress, x0_hook=hook, **sample_kwargs)
     return out, hook

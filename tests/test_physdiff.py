@@ -79,6 +79,16 @@ def test_a_refused_projection_keeps_the_models_x0(real_clip):
     assert hook.records[0].success is None and "teleporting" in hook.records[0].reason
 
 
+def test_require_tracked_keeps_the_models_x0_where_the_rollout_failed(real_clip):
+    x0, mean, std, _ = real_clip
+
+    def fall(joints, env, mode, seed):
+        return Result(np.asarray(joints)[::-1].copy(), success=False, tracked=False, reason="fell at 1.2 s")
+
+    assert torch.equal(PhysicsProjectionHook(None, mean, std, [0], require_tracked=True, project=fall)(x0, 0, 0), x0)
+    assert not torch.equal(PhysicsProjectionHook(None, mean, std, [0], project=fall)(x0, 0, 0), x0)
+
+
 def test_physdiff_sample_checks_its_steps():
     with pytest.raises(ConfigError, match="not steps"):
         physdiff_sample(lambda x, t: x, (1, 263, 1, 4), None, np.zeros(263), np.ones(263), "ddim:10", steps=[10])
