@@ -86,6 +86,23 @@ def build_dataset(joints_dir: Path, captions: dict[str, list[str]], out: Path, s
     return out
 
 
+def bundle(run_model_dir: Path, dest: Path, card: str) -> Path:
+    """Copy a trained backbone into a model folder with fresh (zero W_up) adapters, so the file already has the
+    final shape: alpha and phi are accepted and have no effect until adapters are trained on phi-labelled data."""
+    from simdiff.model import AdapterConfig, SimDiffModel, load_checkpoint, save_checkpoint
+
+    trained = load_checkpoint(run_model_dir / "model.pt")
+    model = SimDiffModel(trained.config.backbone, trained.config.adapters or AdapterConfig())
+    model.backbone.load_state_dict(trained.model.backbone.state_dict())
+    if trained.model.adapters is not None:
+        model.adapters.load_state_dict(trained.model.adapters.state_dict())
+    meta = {**trained.meta, "adapters_trained": trained.model.adapters is not None}
+    path = save_checkpoint(dest / "model.pt", model, schedule=trained.config.schedule,
+                           stats=(trained.mean, trained.std), meta=meta)
+    (dest / "MODEL_CARD.md").write_text(card)
+    return path
+
+
 def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("--joints-dir", type=Path, required=True, help="folder of (T,22,3) .npy clips at 20 fps")

@@ -1,6 +1,8 @@
 """Fixtures of tests/model: tiny network configs and a tiny HumanML3D-format dataset written by the test."""
 from __future__ import annotations
 
+import json
+import string
 from pathlib import Path
 
 import numpy as np
@@ -8,7 +10,7 @@ import pytest
 import torch
 
 from simdiff.data import folder
-from simdiff.model import AdapterConfig, BackboneConfig, SimDiffModel
+from simdiff.model import AdapterConfig, BackboneConfig, MDMBackbone, SimDiffModel
 
 TINY = BackboneConfig(latent_dim=32, ff_size=64, num_layers=2, num_heads=2, text_encoder="all-minilm-l6-v2",
                       text_dim=384, pos_embed_max_len=1000)
@@ -69,3 +71,44 @@ def tiny_phi_dataset(tmp_path: Path) -> Path:
              enumerate(["a person walks forward", "a person jumps up", "a person turns around"])}
     phi = {"c0": (-9.81, 0.0, 0.0), "c1": (-3.0, 0.0, 0.0), "c2": (-9.81, 5.0, 0.0)}
     return write_dataset(tmp_path / "phidata", clips, phi)
+
+
+def write_clip_folder(root: Path) -> Path:
+    """A CLIP text tower in the Hugging Face layout of a user's ViT-B/32 folder: random, tiny width, the real
+    projection_dim 512, and a real CLIP tokenizer over a character vocabulary (one token per letter)."""
+    from transformers import CLIPTextConfig, CLIPTextModelWithProjection, CLIPTokenizer
+
+    vocab = {"<|startoftext|>": 0, "<|endoftext|>": 1}
+    for c in string.ascii_lowercase + string.digits + ".,!?'":
+        vocab[c] = len(vocab)
+        vocab[c + "</w>"] = len(vocab)
+    CLIPTokenizer(vocab=vocab, merges=[]).save_pretrained(root)
+    config = CLIPTextConfig(vocab_size=len(vocab), hidden_size=32, intermediate_size=64, num_hidden_layers=2,
+                            num_attention_heads=2, max_position_embeddings=77, projection_dim=512,
+                            bos_token_id=0, eos_token_id=1, pad_token_id=1)
+    torch.manual_seed(0)
+    CLIPTextModelWithProjection(config).save_pretrained(root)
+    return root
+
+
+SMALL_ARGS = {"arch": "trans_enc", "latent_dim": 64, "layers": 2, "dataset": "humanml", "cond_mask_prob": 0.1,
+              "noise_schedule": "cosine", "diffusion_steps": 1000, "sigma_small": True, "clip_version": "ViT-B/32",
+              "text_encoder_type": "clip", "pos_embed_max_len": 5000, "mask_frames": False,
+              # keys MDM writes that do not shape the network
+              "lr": 0.0001, "batch_size": 64, "save_dir": "save/humanml_trans_enc_512", "emb_trans_dec": False}
+
+
+def write_official(tmp_path, args=SMALL_ARGS, wrap=None, extra=None, drop=(), seed=0):
+    """An MDM-style checkpoint: state_dict of a backbone built from ``args`` (+ CLIP junk), args.json beside it."""
+    torch.manual_seed(seed)
+    cfg = BackboneConfig(latent_dim=args.get("latent_dim", 512), num_layers=args.get("layers", 8))
+    model = MDMBackbone(cfg)
+    sd = dict(model.state_dict())
+    sd["clip_model.positional_embedding"] = torch.zeros(77, 512)  # older files kept the CLIP weights
+    for key in drop:
+        sd.pop(key)
+    sd.update(extra or {})
+    path = tmp_path / "model000475000.pt"
+    torch.save(wrap(sd) if wrap else sd, path)
+    (tmp_path / "args.json").write_text(json.dumps(args))
+    return path, model.eval()

@@ -10,30 +10,7 @@ import torch
 from simdiff.errors import CheckpointError, MissingAssetError
 from simdiff.model import (AdapterConfig, BackboneConfig, MDMBackbone, SimDiffModel, load_checkpoint,
                            load_mdm_checkpoint, read_mdm_args, save_checkpoint)
-from tests.model.conftest import TINY, randomize_adapters, tiny_model
-
-SMALL_ARGS = {"arch": "trans_enc", "latent_dim": 64, "layers": 2, "dataset": "humanml", "cond_mask_prob": 0.1,
-              "noise_schedule": "cosine", "diffusion_steps": 1000, "sigma_small": True, "clip_version": "ViT-B/32",
-              "text_encoder_type": "clip", "pos_embed_max_len": 5000, "mask_frames": False,
-              # keys MDM writes that do not shape the network
-              "lr": 0.0001, "batch_size": 64, "save_dir": "save/humanml_trans_enc_512", "emb_trans_dec": False}
-
-
-def write_official(tmp_path, args=SMALL_ARGS, wrap=None, extra=None, drop=(), seed=0):
-    """An MDM-style checkpoint: state_dict of a backbone built from ``args`` (+ CLIP junk), args.json beside it."""
-    torch.manual_seed(seed)
-    cfg = BackboneConfig(latent_dim=args.get("latent_dim", 512), num_layers=args.get("layers", 8))
-    model = MDMBackbone(cfg)
-    sd = dict(model.state_dict())
-    sd["clip_model.positional_embedding"] = torch.zeros(77, 512)  # older files kept the CLIP weights
-    for key in drop:
-        sd.pop(key)
-    sd.update(extra or {})
-    path = tmp_path / "model000475000.pt"
-    torch.save(wrap(sd) if wrap else sd, path)
-    (tmp_path / "args.json").write_text(json.dumps(args))
-    return path, model.eval()
-
+from tests.model.conftest import SMALL_ARGS, TINY, randomize_adapters, tiny_model, write_official
 
 def outputs(model, seed=0):
     gen = torch.Generator().manual_seed(seed)

@@ -86,6 +86,28 @@ def test_bad_prompt_and_unknown_model(tiny):
         load_model("no-such-model")
 
 
+def test_official_mdm_file_loads_without_clip_and_samples_with_a_local_clip_folder(tmp_path, monkeypatch):
+    from tests.model.conftest import write_clip_folder, write_official
+
+    monkeypatch.delenv("SIMDIFF_CLIP_PATH", raising=False)
+    path, _ = write_official(tmp_path)
+    stats = tmp_path / "stats"
+    stats.mkdir()
+    np.save(stats / "Mean.npy", np.zeros(263, np.float32))
+    np.save(stats / "Std.npy", np.ones(263, np.float32))
+    with pytest.raises(MissingAssetError, match="normalisation stats"):
+        load_model(path)
+    loaded = load_model(path, stats_dir=stats)  # loading needs no CLIP weights
+    assert not loaded.has_adapters and loaded.checkpoint.text_encoder == "clip-vit-b32"
+    with pytest.raises(MissingAssetError, match="CLIP ViT-B/32"):
+        generate("a person walks", model=loaded, seconds=0.5, sampler="ddim:2")
+    with_clip = load_model(path, stats_dir=stats, text_encoder_path=write_clip_folder(tmp_path / "clip"))
+    [m] = generate("a person walks", model=with_clip, seconds=0.5, sampler="ddim:2")
+    assert m.num_frames == 10 and m.alpha == 0.0
+    with pytest.raises(ConfigError, match="alpha.*backbone-only"):
+        generate("a person walks", model=with_clip, seconds=0.5, sampler="ddim:2", alpha=0.5)
+
+
 def test_available_models_and_default_model():
     models = available_models()
     assert "simdiff-small-provisional" in models and models["simdiff-small-provisional"].is_file()

@@ -9,6 +9,7 @@ import torch
 
 from simdiff.errors import ConfigError, MissingAssetError
 from simdiff.text import CLIP_MAX_TOKENS, CLIPTextEncoder, MiniLMTextEncoder, load_text_encoder
+from tests.model.conftest import write_clip_folder
 
 
 @pytest.fixture(scope="module")
@@ -49,21 +50,7 @@ def test_minilm_warns_when_truncating(minilm):
 
 @pytest.fixture(scope="module")
 def clip_folder(tmp_path_factory):
-    """A CLIP text tower (random, tiny width, real projection_dim 512) and a character-level CLIP tokenizer."""
-    from transformers import CLIPTextConfig, CLIPTextModelWithProjection, CLIPTokenizer
-
-    root = tmp_path_factory.mktemp("clip-vit-base-patch32")
-    vocab = {"<|startoftext|>": 0, "<|endoftext|>": 1}
-    for c in string.ascii_lowercase + string.digits + ".,!?'":
-        vocab[c] = len(vocab)
-        vocab[c + "</w>"] = len(vocab)
-    CLIPTokenizer(vocab=vocab, merges=[]).save_pretrained(root)
-    config = CLIPTextConfig(vocab_size=len(vocab), hidden_size=32, intermediate_size=64, num_hidden_layers=2,
-                            num_attention_heads=2, max_position_embeddings=77, projection_dim=512,
-                            bos_token_id=0, eos_token_id=1, pad_token_id=1)
-    torch.manual_seed(0)
-    CLIPTextModelWithProjection(config).save_pretrained(root)
-    return root
+    return write_clip_folder(tmp_path_factory.mktemp("clip-vit-base-patch32"))
 
 
 def test_clip_from_local_folder_gives_512d_and_batch_padding_does_not_matter(clip_folder):
