@@ -130,3 +130,15 @@ def test_examples_are_valid_and_documented():
     readme = (EXAMPLES / "README.md").read_text()
     for path in files:
         assert path.name in readme, f"{path.name} is not described in examples/requests/README.md"
+
+
+def test_docs_list_every_field_with_its_default():
+    doc = (Path(__file__).resolve().parents[2] / "docs" / "hot-folder.md").read_text()
+    rows = {line.split("|")[1].strip().strip("`"): line for line in doc.splitlines() if line.startswith("| `")}
+    for field, spec in schema.schema()["properties"].items():
+        assert field in rows, f"docs/hot-folder.md does not document {field!r}"
+        if "default" in spec and spec["default"] is not None and not isinstance(spec["default"], list):
+            default = spec["default"]
+            shown = str(default).lower() if isinstance(default, bool) else f"{default:g}" if isinstance(
+                default, float) else str(default)
+            assert shown in rows[field], (field, shown, rows[field])
