@@ -112,15 +112,18 @@ def real_metrics(ev: TextMotionEvaluator, data: CaptionedMotions, replications: 
     return {k: text_motion.summarize(v) for k, v in runs.items() if v}
 
 
-def _val_top3(ev: TextMotionEvaluator, data: CaptionedMotions, seed: int) -> tuple[float, float]:
+def _val_top3(ev: TextMotionEvaluator, data: CaptionedMotions, seed: int, passes: int = 4) -> tuple[float, float]:
+    """Validation R-precision top-3 and MM-Dist, averaged over a few fixed shuffles (a small split is noisy)."""
     was_training = ev.encoders.training
     ev.encoders.eval()
     rng = np.random.default_rng(seed)
-    draws = data.draws(rng, rng.permutation(len(data)))
-    m = text_motion.matching_scores(ev.text_embeddings([d.caption.tokens for d in draws]),
-                                    ev.motion_embeddings([d.motion for d in draws]))
+    scores = []
+    for _ in range(passes):
+        draws = data.draws(rng, rng.permutation(len(data)))
+        scores.append(text_motion.matching_scores(ev.text_embeddings([d.caption.tokens for d in draws]),
+                                                  ev.motion_embeddings([d.motion for d in draws])))
     ev.encoders.train(was_training)
-    return m.r_precision[2], m.mm_dist
+    return float(np.mean([m.r_precision[2] for m in scores])), float(np.mean([m.mm_dist for m in scores]))
 
 
 def train_evaluator(dataset_root: str | Path, out_dir: str | Path, config: TrainConfig = TrainConfig(),
