@@ -136,12 +136,7 @@ def run(request: Request, out_dir: Path, progress: Progress | None = None, *,
     Output files are ``<name>[_<k>][_sim].<suffix>`` directly in ``out_dir``. The result lists each with its size
     and sha256, plus per-sample metrics and verification, timings and versions, and the request echoed.
     """
-    progress = progress or (lambda stage, step, total: None)
-    out_dir = Path(out_dir)
-    out_dir.mkdir(parents=True, exist_ok=True)
-    timings: dict[str, float] = {}
-    start = time.perf_counter()
-
+    progress = progress or _no_progress
     from simdiff.generation import generate
 
     progress("generate", 0, 1)
@@ -152,21 +147,30 @@ def run(request: Request, out_dir: Path, progress: Progress | None = None, *,
         guidance=request.guidance, model=resolve_model(request.model, models_dir),
         progress=lambda step, total: progress("generate", step, total),
     )
-    timings["generate_s"] = time.perf_counter() - t0
+    return deliver(request, motions, out_dir, progress, generate_s=time.perf_counter() - t0)
 
-    samples: list[dict[str, Any]] = []
-    simulated: list[Any] = []
-    t0 = time.perf_counter()
+
+def deliver(request: Request, motions: Sequence[Any], out_dir: Path, progress: Progress | None = None, *,
+            generate_s: float = 0.0) -> dict[str, Any]:
+    """The part of ``run`` after generation: verify (when asked) and export ``motions``; return the result.
+
+    Public so motions from elsewhere (a mocap clip, a PhysDiff sample) go through the same verification and export.
+    """
+    progress = progress or _no_progress
+    out_dir = Path(out_dir)
+    out_dir.mkdir(parents=True, exist_ok=True)
+    timings: dict[str, float] = {"generate_s": generate_s}
+    start = time.perf_counter()
     if request.verify:
         samples, simulated = _verify(request, motions, progress)
     else:
-        samples = [_sample_info(k, m) for k, m in enumerate(motions)]
-    timings["verify_s"] = time.perf_counter() - t0
+        samples, simulated = [_sample_info(k, m) for k, m in enumerate(motions)], []
+    timings["verify_s"] = time.perf_counter() - start
 
     t0 = time.perf_counter()
     jobs = [(k, m, False) for k, m in enumerate(motions)]
     if request.export_simulated:
-        jobs += [(k, m, True) for k, m in enumerate(simulated)]
+        jobs += [(k, m, True) for k, m in simulated]
     outputs: list[dict[str, Any]] = []
     total = len(jobs) * len(request.formats)
     for k, motion, is_sim in jobs:
@@ -177,12 +181,11 @@ def run(request: Request, out_dir: Path, progress: Progress | None = None, *,
                             "motion": "simulated" if is_sim else "generated", **file_digest(path)})
             progress("export", len(outputs), total)
     timings["export_s"] = time.perf_counter() - t0
-    timings["total_s"] = time.perf_counter() - start
+    timings["total_s"] = generate_s + time.perf_counter() - start
 
     metrics = None
     if request.verify:
-        metrics = {key: float(np.mean([s["metrics"][key] for s in samples]))
-                   for key in samples[0]["metrics"] if key != "per_clip"}
+        metrics = {key: float(np.mean([s["metrics"][key] for s in samples])) for key in samples[0]["metrics"]}
     return {
         "result_version": RESULT_FORMAT_VERSION,
         "status": "done",
@@ -196,29 +199,46 @@ def run(request: Request, out_dir: Path, progress: Progress | None = None, *,
     }
 
 
+def _no_progress(stage: str, step: int, total: int) -> None:
+    pass
+
+
 def _sample_info(index: int, motion: Any) -> dict[str, Any]:
     return {"index": index, "frames": motion.num_frames, "seed": motion.seed, "meta": dict(motion.meta)}
 
 
-def _verify(request: Request, motions: Sequence[Any], progress: Progress) -> tuple[list[dict], list[Any]]:
-    """Project each motion in MuJoCo under the request's environment; physics metrics of motion and replay."""
+def _verify(request: Request, motions: Sequence[Any], progress: Progress) -> tuple[list[dict], list[tuple]]:
+    """Project each motion in MuJoCo under the request's environment; physics metrics of motion and replay.
+
+    Returns per-sample info and ``(index, simulated Motion)`` for each sample the simulator could replay. A motion
+    the simulator refuses (not a rigid skeleton: an untrained model's output) is reported as not verified rather
+    than failing the job: the animation is still delivered, and the report says why it was not simulated.
+    """
     from simdiff import physics
+    from simdiff.errors import InvalidMotionError
     from simdiff.evaluation import physics_metrics
 
     env = physics.Environment(gravity=request.gravity, wind=tuple(request.wind))
     samples, simulated = [], []
     for k, motion in enumerate(motions):
         progress("verify", k, len(motions))
-        projection = physics.project(motion.joints, env, seed=request.seed + k)
-        report = projection.to_dict()
-        report.pop("joints", None)  # the simulated motion is an output file, not a JSON array
-        sim_motion = motion.replace(joints=projection.joints, features=None, rotations=None, root=None,
-                                    meta={**motion.meta, "simulated": True})
-        simulated.append(sim_motion)
         info = _sample_info(k, motion)
         info["metrics"] = _plain_metrics(physics_metrics([np.asarray(motion.joints)]))
-        info["simulated_metrics"] = _plain_metrics(physics_metrics([np.asarray(projection.joints)]))
+        try:
+            projection = physics.project(motion.joints, env, seed=request.seed + k)
+        except InvalidMotionError as exc:
+            info["verification"] = {"success": False, "tracked": False, "simulated": False,
+                                    "reason": f"not simulated: {exc}"}
+            info["simulated_metrics"] = None
+            samples.append(info)
+            continue
+        report = projection.to_dict()
+        report.pop("joints", None)  # the simulated motion is an output file, not a JSON array
+        report["simulated"] = True
         info["verification"] = report
+        info["simulated_metrics"] = _plain_metrics(physics_metrics([np.asarray(projection.joints)]))
+        simulated.append((k, motion.replace(joints=projection.joints, features=None, rotations=None, root=None,
+                                            meta={**motion.meta, "simulated": True})))
         samples.append(info)
     progress("verify", len(motions), len(motions))
     return samples, simulated

@@ -144,3 +144,36 @@ def test_every_format_is_written_and_reads_back(models, tmp_path):
 
     with Image.open(tmp_path / "all.gif") as gif:
         assert gif.n_frames >= 2
+
+
+def test_verification_replays_real_mocap_in_mujoco_and_exports_the_simulation(tmp_path):
+    """deliver() is run() after generation: a real walk, real MuJoCo under lunar gravity, the replay exported."""
+    from simdiff import Motion
+
+    walk = np.load(shared_path("mocap", "joints22", "cmu_02_01_joints22.npy"))[:24]
+    req = parse_request(json.dumps({"prompt": "a person walks", "frames": 24, "gravity": -1.62, "verify": True,
+                                    "export_simulated": True, "formats": ["npz"]}).encode(), "walk")
+    calls = []
+    result = pipeline.deliver(req, [Motion(joints=walk, text="walk", seed=0)], tmp_path, lambda *a: calls.append(a))
+    assert [o["path"] for o in result["outputs"]] == ["walk.npz", "walk_sim.npz"]
+    assert [o["motion"] for o in result["outputs"]] == ["generated", "simulated"]
+    report = result["samples"][0]["verification"]
+    assert report["simulated"] and report["environment"]["gravity"] == -1.62 and "joints" not in report
+    assert result["verification"]["success"] == report["success"] and isinstance(report["tracked"], bool)
+    assert set(result["metrics"]) == {"penetration", "floating", "sliding", "skating_ratio"}
+    assert result["samples"][0]["simulated_metrics"] is not None
+    with np.load(tmp_path / "walk_sim.npz") as sim, np.load(tmp_path / "walk.npz") as ref:
+        assert sim["joints"].shape == ref["joints"].shape == (24, 22, 3)
+        assert not np.allclose(sim["joints"], ref["joints"])  # a simulation, not a copy
+    np.testing.assert_allclose(np.load(tmp_path / "walk.npz")["joints"], walk, atol=1e-5)
+    assert ("verify", 0, 1) in calls and ("verify", 1, 1) in calls
+
+
+def test_a_motion_the_simulator_refuses_is_reported_not_fatal(models, tmp_path):
+    # The untrained tiny model's joints are not a rigid skeleton: the job still delivers, the report says why.
+    result = pipeline.run(request(formats=["npz"], verify=True, export_simulated=True, frames=20), tmp_path,
+                          models_dir=models)
+    report = result["samples"][0]["verification"]
+    assert report["simulated"] is False and "not simulated" in report["reason"]
+    assert result["verification"]["success"] is False
+    assert [o["path"] for o in result["outputs"]] == ["job.npz"]
