@@ -62,7 +62,7 @@ class BvhClip:
                 if name in _POSITION:
                     trans[:, j, _POSITION[name]] = self.values[:, col]
                 else:
-                    axis_rot = rot._axis_matrix(_ROTATION[name], np.radians(self.values[:, col]))
+                    axis_rot = rot.axis_matrix(_ROTATION[name], np.radians(self.values[:, col]))
                     matrix = axis_rot if matrix is None else matrix @ axis_rot
             if matrix is not None:
                 quats[:, j] = rot.matrix_to_quat(matrix)

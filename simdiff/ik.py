@@ -193,7 +193,7 @@ def forward_kinematics(quats: Any, root: Any, offsets: Any = None) -> Any:
     ``offsets`` (22, 3) or (…, T, 22, 3): each bone's rest vector from its parent (default: TEMPLATE_OFFSETS,
     raw directions times template lengths). numpy or torch in, the same kind out (differentiable in torch).
     """
-    xp = rot._xp(quats)
+    xp = rot.array_module(quats)
     if xp is np:
         quats, root = np.asarray(quats, dtype=np.float64), np.asarray(root, dtype=np.float64)
     if quats.shape[-2:] != (NUM_JOINTS, 4) or tuple(root.shape) != tuple(quats.shape[:-2]) + (3,):

@@ -55,7 +55,7 @@ def features_to_joints(features: Any) -> Any:
 
     Works on numpy arrays and torch tensors (any leading batch dimensions; differentiable in torch).
     """
-    xp = rot._xp(features)
+    xp = rot.array_module(features)
     if xp is np:
         features = np.asarray(features)
         if not np.issubdtype(features.dtype, np.floating):

@@ -94,7 +94,7 @@ def evaluator_stats(mean: np.ndarray, std: np.ndarray,
 
 
 def _like(stat: np.ndarray, x: Any) -> Any:
-    xp = rot._xp(x)
+    xp = rot.array_module(x)
     if xp is np:
         return stat
     return xp.as_tensor(np.array(stat), dtype=x.dtype, device=x.device)

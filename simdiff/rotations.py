@@ -22,7 +22,8 @@ from simdiff.errors import ConfigError
 _EPS = 1e-8
 
 
-def _xp(x: Any) -> Any:
+def array_module(x: Any) -> Any:
+    """torch for a torch tensor, else numpy (without importing torch)."""
     torch = sys.modules.get("torch")
     if torch is not None and isinstance(x, torch.Tensor):
         return torch
@@ -31,7 +32,7 @@ def _xp(x: Any) -> Any:
 
 def _as_float(x: Any) -> Any:
     """A float array of the caller's kind (lists and integer arrays become float64 numpy)."""
-    if _xp(x) is np:
+    if array_module(x) is np:
         x = np.asarray(x)
         if not np.issubdtype(x.dtype, np.floating):
             x = x.astype(np.float64)
@@ -39,7 +40,7 @@ def _as_float(x: Any) -> Any:
 
 
 def _cross(a: Any, b: Any) -> Any:
-    xp = _xp(a)
+    xp = array_module(a)
     ax, ay, az = a[..., 0], a[..., 1], a[..., 2]
     bx, by, bz = b[..., 0], b[..., 1], b[..., 2]
     return xp.stack((ay * bz - az * by, az * bx - ax * bz, ax * by - ay * bx), -1)
@@ -52,7 +53,7 @@ def _dot(a: Any, b: Any) -> Any:
 def normalize(v: Any, eps: float = _EPS) -> Any:
     """v / |v| along the last axis (zero vectors stay zero)."""
     v = _as_float(v)
-    xp = _xp(v)
+    xp = array_module(v)
     n = xp.sqrt((v * v).sum(-1))[..., None]
     return v / xp.clip(n, eps, None)
 
@@ -61,7 +62,7 @@ def normalize(v: Any, eps: float = _EPS) -> Any:
 def quat_mul(q: Any, r: Any) -> Any:
     """Hamilton product q * r (apply r first, then q)."""
     q, r = _as_float(q), _as_float(r)
-    xp = _xp(q)
+    xp = array_module(q)
     qw, qx, qy, qz = q[..., 0], q[..., 1], q[..., 2], q[..., 3]
     rw, rx, ry, rz = r[..., 0], r[..., 1], r[..., 2], r[..., 3]
     # Same summation order as HumanML3D's qmul so float32 results agree bit for bit.
@@ -79,7 +80,7 @@ def quat_mul(q: Any, r: Any) -> Any:
 def quat_conjugate(q: Any) -> Any:
     """(w, -x, -y, -z): the inverse of a unit quaternion."""
     q = _as_float(q)
-    xp = _xp(q)
+    xp = array_module(q)
     return xp.concatenate((q[..., :1], -q[..., 1:]), -1)
 
 
@@ -106,7 +107,7 @@ def quat_between(v0: Any, v1: Any) -> Any:
     formula is 0/0, get a half turn about an axis perpendicular to v0.
     """
     v0, v1 = _as_float(v0), _as_float(v1)
-    xp = _xp(v0)
+    xp = array_module(v0)
     v0 = v0 + 0 * v1
     v1 = v1 + 0 * v0
     w = xp.sqrt((v0 * v0).sum(-1) * (v1 * v1).sum(-1)) + _dot(v0, v1)
@@ -130,7 +131,7 @@ def quat_between(v0: Any, v1: Any) -> Any:
 def quat_standardize(q: Any) -> Any:
     """The sign of each quaternion chosen so that w >= 0 (q and -q are the same rotation)."""
     q = _as_float(q)
-    xp = _xp(q)
+    xp = array_module(q)
     return xp.where(q[..., :1] < 0, -q, q)
 
 
@@ -150,7 +151,7 @@ def slerp(q0: Any, q1: Any, t: Any) -> Any:
     ``t`` broadcasts against the leading dimensions (a float, or an array shaped like q0[..., 0]).
     """
     q0, q1 = _as_float(q0), _as_float(q1)
-    xp = _xp(q0)
+    xp = array_module(q0)
     if xp is np:
         t = np.asarray(t, dtype=q0.dtype)
     elif not isinstance(t, xp.Tensor):
@@ -172,7 +173,7 @@ def slerp(q0: Any, q1: Any, t: Any) -> Any:
 def quat_to_matrix(q: Any) -> Any:
     """(..., 4) -> (..., 3, 3); q need not be unit (HumanML3D's quaternion_to_matrix)."""
     q = _as_float(q)
-    xp = _xp(q)
+    xp = array_module(q)
     w, x, y, z = q[..., 0], q[..., 1], q[..., 2], q[..., 3]
     two_s = 2.0 / (q * q).sum(-1)
     m = xp.stack(
@@ -189,7 +190,7 @@ def quat_to_matrix(q: Any) -> Any:
 def matrix_to_quat(m: Any) -> Any:
     """(..., 3, 3) rotation matrices -> (..., 4) unit quaternions with w >= 0 (Shepperd's method)."""
     m = _as_float(m)
-    xp = _xp(m)
+    xp = array_module(m)
     m00, m01, m02 = m[..., 0, 0], m[..., 0, 1], m[..., 0, 2]
     m10, m11, m12 = m[..., 1, 0], m[..., 1, 1], m[..., 1, 2]
     m20, m21, m22 = m[..., 2, 0], m[..., 2, 1], m[..., 2, 2]
@@ -222,14 +223,14 @@ def matrix_to_quat(m: Any) -> Any:
 def matrix_to_rot6d(m: Any) -> Any:
     """(..., 3, 3) -> (..., 6): first column, then second column."""
     m = _as_float(m)
-    xp = _xp(m)
+    xp = array_module(m)
     return xp.concatenate((m[..., :, 0], m[..., :, 1]), -1)
 
 
 def rot6d_to_matrix(d6: Any) -> Any:
     """(..., 6) -> (..., 3, 3) by Gram-Schmidt (Zhou et al.); columns a1, a2 orthonormalised, third = a1 x a2."""
     d6 = _as_float(d6)
-    xp = _xp(d6)
+    xp = array_module(d6)
     b1 = normalize(d6[..., :3])
     a2 = d6[..., 3:]
     b2 = normalize(a2 - _dot(b1, a2)[..., None] * b1)
@@ -249,7 +250,7 @@ def rot6d_to_quat(d6: Any) -> Any:
 def axis_angle_to_quat(aa: Any) -> Any:
     """Rotation vectors (..., 3) (axis times angle in radians) -> (..., 4)."""
     aa = _as_float(aa)
-    xp = _xp(aa)
+    xp = array_module(aa)
     angle2 = (aa * aa).sum(-1)[..., None]
     small = angle2 < 1e-12
     # Series near zero (no sqrt there) keep torch gradients finite at the identity.
@@ -262,7 +263,7 @@ def axis_angle_to_quat(aa: Any) -> Any:
 def quat_to_axis_angle(q: Any) -> Any:
     """(..., 4) -> rotation vectors (..., 3) with angle in [0, pi]."""
     q = quat_standardize(_as_float(q))
-    xp = _xp(q)
+    xp = array_module(q)
     s = xp.sqrt((q[..., 1:] ** 2).sum(-1))[..., None]
     angle = 2 * xp.arctan2(s, q[..., :1])
     small = s < 1e-6
@@ -293,8 +294,9 @@ def _parse_order(order: str) -> tuple[list[int], bool]:
     return axes, order.isupper()  # type: ignore[return-value]
 
 
-def _axis_matrix(axis: int, angle: Any) -> Any:
-    xp = _xp(angle)
+def axis_matrix(axis: int, angle: Any) -> Any:
+    """Rotation matrices (..., 3, 3) about axis 0, 1 or 2 (x, y, z) by ``angle`` radians (...)."""
+    xp = array_module(angle)
     c, s = xp.cos(angle), xp.sin(angle)
     one, zero = 1 + 0 * angle, 0 * angle
     if axis == 0:
@@ -315,7 +317,7 @@ def euler_to_matrix(angles: Any, order: str, degrees: bool = False) -> Any:
     angles = _as_float(angles)
     if degrees:
         angles = angles * (np.pi / 180.0)
-    mats = [_axis_matrix(ax, angles[..., i]) for i, ax in enumerate(axes)]
+    mats = [axis_matrix(ax, angles[..., i]) for i, ax in enumerate(axes)]
     if intrinsic:
         return mats[0] @ mats[1] @ mats[2]
     return mats[2] @ mats[1] @ mats[0]
@@ -328,7 +330,7 @@ def matrix_to_euler(m: Any, order: str, degrees: bool = False) -> Any:
     """
     axes, intrinsic = _parse_order(order)
     m = _as_float(m)
-    xp = _xp(m)
+    xp = array_module(m)
     if not intrinsic:  # extrinsic abc == intrinsic CBA with the angles reversed
         axes = axes[::-1]
     a, b, c = axes
