@@ -49,6 +49,8 @@ class TrainConfig:
     pad_to: "max" pads every batch to 196 frames as MDM does; "batch" crops the batch to its longest clip
     (faster on a CPU; frames past a clip's end stay zero and masked out of the loss either way).
     min_frames: shortest clip the loader keeps (MDM's 40; lower it for short mocap clips).
+    max_frames: longest training window (MDM's 196); longer clips are cropped at random, so a smaller value
+    trains faster but the model then knows positions up to it only.
     """
 
     data: str
@@ -72,6 +74,7 @@ class TrainConfig:
     seed: int = 0
     pad_to: str = "max"
     min_frames: int = 40
+    max_frames: int = 196
     precision: str = "fp32"
     num_workers: int = 0
     resume: bool = False
@@ -86,7 +89,7 @@ class TrainConfig:
             raise ConfigError(f"pad_to: expected one of {', '.join(PAD_MODES)}, got {self.pad_to!r}")
         if self.precision not in ("fp32", "bf16"):
             raise ConfigError(f"precision: expected fp32 or bf16, got {self.precision!r}")
-        for name in ("steps", "batch_size", "log_every", "min_frames"):
+        for name in ("steps", "batch_size", "log_every", "min_frames", "max_frames"):
             value = getattr(self, name)
             if isinstance(value, bool) or not isinstance(value, int) or value < 1:
                 raise ConfigError(f"{name}: expected an integer >= 1, got {value!r}")
@@ -202,7 +205,8 @@ def train(config: TrainConfig, progress: Callable[[int, int, float], Any] | None
     if rank == 0:
         out.mkdir(parents=True, exist_ok=True)
 
-    dataset = HumanML3D(config.data, config.split, stats_dir=config.stats_dir, min_frames=config.min_frames)
+    dataset = HumanML3D(config.data, config.split, stats_dir=config.stats_dir, min_frames=config.min_frames,
+                        max_frames=config.max_frames)
     if config.mode == "adapters" and not dataset.has_phi:
         raise DatasetError(f"{config.data}: adapter training needs physics parameters per clip (phi/<id>.json)")
     sampler = DistributedSampler(dataset, num_replicas=world, rank=rank, shuffle=True,

@@ -48,6 +48,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--pad-to", choices=("max", "batch"), default="max",
                    help="pad batches to 196 frames (MDM) or crop to the batch's longest clip (faster)")
     p.add_argument("--min-frames", type=int, default=40, help="shortest clip kept (MDM: 40)")
+    p.add_argument("--max-frames", type=int, default=196, help="longest training window (MDM: 196)")
     p.add_argument("--precision", choices=("fp32", "bf16"), default="fp32")
     p.add_argument("--num-workers", type=int, default=0)
     p.add_argument("--threads", type=int, help="torch CPU threads")
@@ -103,7 +104,8 @@ def main(argv: list[str] | None = None) -> int:
             schedule=ScheduleConfig(num_timesteps=args.diffusion_steps), text_encoder_path=args.clip_path,
             steps=args.steps, max_minutes=args.max_minutes, batch_size=args.batch_size, lr=args.lr,
             weight_decay=args.weight_decay, ema_decay=args.ema, checkpoint_minutes=args.checkpoint_minutes,
-            log_every=args.log_every, seed=args.seed, pad_to=args.pad_to, min_frames=args.min_frames, precision=args.precision,
+            log_every=args.log_every, seed=args.seed, pad_to=args.pad_to, min_frames=args.min_frames,
+            max_frames=args.max_frames, precision=args.precision,
             num_workers=args.num_workers, resume=args.resume, meta=meta)
         result = train(config)
     except SimDiffError as exc:
