@@ -1,11 +1,15 @@
 """Train a small SimDiff backbone from your own motion clips (22-joint .npy files at 20 fps) and captions.
 
-This is how the provisional bundled model was made (see its MODEL_CARD.md): the clips become a HumanML3D-format
-folder (features through the official representation, left/right mirrored copies as HumanML3D adds them), then
-``simdiff-train`` trains on it.
+This is how the provisional bundled model was made (see its MODEL_CARD.md), from the built-in library:
 
-    python examples/train_small_model.py --joints-dir my_clips --captions captions.json --out runs/small \\
-        --stats-dir HumanML3D --minutes 25
+    simdiff-dataset library --out datasets/library --clips 2000   # docs/library.md
+    python examples/train_small_model.py --data datasets/library --out runs/provisional --minutes 30 \\
+        --bundle simdiff/assets/models/simdiff-small-provisional
+
+From your own clips: they become a HumanML3D-format folder (features through the official representation,
+left/right mirrored copies as HumanML3D adds them), then ``simdiff-train`` trains on it:
+
+    python examples/train_small_model.py --joints-dir my_clips --captions captions.json --out runs/small
 
 captions.json maps a clip's file stem to its captions: {"walk_01": ["a person walks forward", ...], ...}.
 Without --captions, the built-in captions for the shared CMU/DeepMimic clips are used.
@@ -86,7 +90,7 @@ def build_dataset(joints_dir: Path, captions: dict[str, list[str]], out: Path, s
     return out
 
 
-def bundle(run_model_dir: Path, dest: Path, card: str) -> Path:
+def bundle(run_model_dir: Path, dest: Path) -> Path:
     """Copy a trained backbone into a model folder with fresh (zero W_up) adapters, so the file already has the
     final shape: alpha and phi are accepted and have no effect until adapters are trained on phi-labelled data."""
     from simdiff.model import AdapterConfig, SimDiffModel, load_checkpoint, save_checkpoint
@@ -99,30 +103,44 @@ def bundle(run_model_dir: Path, dest: Path, card: str) -> Path:
     meta = {**trained.meta, "adapters_trained": trained.model.adapters is not None}
     path = save_checkpoint(dest / "model.pt", model, schedule=trained.config.schedule,
                            stats=(trained.mean, trained.std), meta=meta)
-    (dest / "MODEL_CARD.md").write_text(card)
     return path
+
+
+def train_command(data: Path, out: Path, minutes: float, steps: int, threads: int, meta: dict) -> list[str]:
+    """The simdiff-train call the provisional model was made with (d 256, 4 layers, ff 512, 6 s windows)."""
+    return [sys.executable, "-m", "simdiff.cli.train", "--data", str(data), "--out", str(out),
+            "--latent-dim", "256", "--layers", "4", "--ff-size", "512", "--heads", "4", "--batch-size", "16",
+            "--pad-to", "batch", "--max-frames", "120", "--min-frames", "24", "--steps", str(steps),
+            "--max-minutes", str(minutes), "--lr", "2e-4", "--ema", "0.999", "--checkpoint-minutes", "5",
+            "--log-every", "25", "--threads", str(threads), "--precision", "bf16", "--meta", json.dumps(meta)]
 
 
 def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    p.add_argument("--joints-dir", type=Path, required=True, help="folder of (T,22,3) .npy clips at 20 fps")
-    p.add_argument("--captions", type=Path, help="JSON: clip stem -> list of captions")
+    src = p.add_mutually_exclusive_group(required=True)
+    src.add_argument("--data", type=Path, help="an existing HumanML3D-format folder (e.g. the built-in library)")
+    src.add_argument("--joints-dir", type=Path, help="folder of (T,22,3) .npy clips at 20 fps")
+    p.add_argument("--captions", type=Path, help="with --joints-dir: JSON, clip stem -> list of captions")
     p.add_argument("--out", type=Path, required=True, help="run folder (dataset/ and model/ go inside)")
     p.add_argument("--stats-dir", type=Path, help="Mean.npy/Std.npy to normalise with (default: computed)")
-    p.add_argument("--minutes", type=float, default=25.0)
+    p.add_argument("--minutes", type=float, default=30.0)
     p.add_argument("--steps", type=int, default=100000)
-    p.add_argument("--threads", type=int, default=1)
-    args, extra = p.parse_known_args(argv)
-    captions = json.loads(args.captions.read_text()) if args.captions else SHARED_CLIP_CAPTIONS
-    data = build_dataset(args.joints_dir, captions, args.out / "dataset", args.stats_dir)
-    cmd = [sys.executable, "-m", "simdiff.cli.train", "--data", str(data), "--out", str(args.out / "model"),
-           "--latent-dim", "256", "--layers", "4", "--ff-size", "512", "--heads", "4", "--batch-size", "16",
-           "--pad-to", "batch", "--min-frames", "24", "--steps", str(args.steps), "--max-minutes", str(args.minutes),
-           "--lr", "2e-4", "--ema", "0.999", "--checkpoint-minutes", "5", "--log-every", "50",
-           "--threads", str(args.threads), "--meta", json.dumps({"provisional": True, "data": "shared mocap clips"}),
-           *extra]
+    p.add_argument("--threads", type=int, default=1, help="1 is fastest on a busy 2-core machine")
+    p.add_argument("--bundle", type=Path, help="then write a model folder here (model.pt, model.json)")
+    args = p.parse_args(argv)
+    if args.data is not None:
+        data, source = args.data, f"HumanML3D-format folder {args.data.name}"
+    else:
+        captions = json.loads(args.captions.read_text()) if args.captions else SHARED_CLIP_CAPTIONS
+        data = build_dataset(args.joints_dir, captions, args.out / "dataset", args.stats_dir)
+        source = f"{len(captions)} clips from {args.joints_dir.name} and their mirrors"
+    cmd = train_command(data, args.out / "model", args.minutes, args.steps, args.threads,
+                        {"provisional": True, "data": source})
     print(" ".join(cmd), flush=True)
-    return subprocess.call(cmd)
+    rc = subprocess.call(cmd)
+    if rc == 0 and args.bundle is not None:
+        print("bundled:", bundle(args.out / "model", args.bundle))
+    return rc
 
 
 if __name__ == "__main__":
