@@ -131,7 +131,7 @@ class Daemon:
                    for i in range(s.workers)]
         for w in workers:
             w.start()
-        self._scan_claims(startup=True)
+        self._scan_claims()  # at once: claims of this host whose process is gone
         observer = self._start_observer()
         self._scan_incoming()
         try:
@@ -180,13 +180,18 @@ class Daemon:
         for _ in workers:
             self._jobs.put(None)
         deadline = time.monotonic() + (0 if self._cancel.is_set() else self.settings.grace)
-        for w in workers:
-            w.join(timeout=max(0.0, deadline - time.monotonic()))
+        self._join(workers, deadline)
         if any(w.is_alive() for w in workers):
             log.info("requeueing running jobs (grace of %gs over)", self.settings.grace)
-            self._cancel.set()
-            for w in workers:  # a job interrupts itself at its next progress call
-                w.join(timeout=60)
+            self._cancel.set()  # a job interrupts itself at its next progress call
+            self._join(workers, time.monotonic() + 60)
+
+    def _join(self, workers: list[threading.Thread], deadline: float) -> None:
+        """Wait for the workers until ``deadline``, still heartbeating so no other daemon takes their jobs."""
+        while any(w.is_alive() for w in workers) and time.monotonic() < deadline:
+            self._beat()
+            for w in workers:
+                w.join(timeout=max(0.0, min(0.5, deadline - time.monotonic())))
 
     # ---- the dispatcher --------------------------------------------------------------------------------------
 
@@ -357,7 +362,7 @@ class Daemon:
                 with self._lock:
                     self._lost.add(key)
 
-    def _scan_claims(self, startup: bool = False) -> None:
+    def _scan_claims(self) -> None:
         now = time.monotonic()
         seen = set()
         for claim in claims.list_claims(self.layout):

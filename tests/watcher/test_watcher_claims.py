@@ -204,3 +204,11 @@ def test_real_proc_mounts_is_read(tmp_path: Path):
     if found is None:
         pytest.skip("no /proc/mounts on this system")
     assert os.path.realpath(tmp_path).startswith(found[0])
+
+
+def test_watcher_and_pipeline_import_without_torch():
+    code = ("import sys, watcher.cli, watcher.daemon, watcher.schema, simdiff.pipeline, simdiff.cli.export; "
+            "bad = sorted(m for m in sys.modules if m.split('.')[0] in ('torch', 'simdiff.model') "
+            "or m in ('simdiff.generation', 'simdiff.model')); print(bad); sys.exit(1 if bad else 0)")
+    proc = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True)
+    assert proc.returncode == 0, proc.stdout + proc.stderr
