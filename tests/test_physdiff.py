@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 import torch
 
-from conftest import shared_path
+from tests.conftest import shared_path
 from simdiff.diffusion import make_sampler
 from simdiff.errors import ConfigError, InvalidMotionError
 from simdiff.motion import features_to_joints

@@ -6,7 +6,7 @@ import math
 import numpy as np
 import pytest
 
-from conftest import shared_path
+from tests.conftest import shared_path
 from simdiff.errors import InvalidMotionError
 from simdiff.evaluation import physics_metrics
 
