@@ -85,11 +85,11 @@ def test_slow_writer_is_never_failed(run_daemon):
     d = run_daemon(settle=2.0)
     path = d.root / "incoming" / "slow.json"
     text = json.dumps({"prompt": "a person walks slowly", "frames": 20})
-    with open(path, "w") as fh:  # written in place, in pieces, for longer than --settle
-        for i in range(0, len(text), 8):
-            fh.write(text[i:i + 8])
+    with open(path, "w") as fh:  # in place, in 4 pieces over 3.2 s: each pause outlasts the 0.5 s debounce
+        for k in range(4):
+            fh.write(text[k * len(text) // 4:(k + 1) * len(text) // 4])
             fh.flush()
-            time.sleep(0.35)
+            time.sleep(0.8)
     assert failed(d.root, "slow") is None
     wait_for(lambda: done(d.root, "slow"), 10, "the slowly written job")
     assert failed(d.root, "slow") is None
