@@ -21,6 +21,8 @@ from simdiff.errors import DatasetError
 from simdiff.motion_value import FEATURE_DIM
 
 SPLITS: tuple[str, ...] = ("train", "val", "test")
+#: MDM's min_motion_len for HumanML3D: shorter clips are dropped by the loader (and never made by the library).
+MIN_FRAMES = 40
 JOINTS_DIR = "new_joints"
 FEATURES_DIR = "new_joint_vecs"
 TEXTS_DIR = "texts"

@@ -26,14 +26,13 @@ import torch
 from torch.utils.data import Dataset
 
 from simdiff.data import folder
-from simdiff.data.folder import Caption
+from simdiff.data.folder import MIN_FRAMES, Caption
 from simdiff.errors import DatasetError
 from simdiff.skeleton import FPS, MAX_FRAMES
 
 log = logging.getLogger(__name__)
 
-#: MDM's min_motion_len for HumanML3D (t2m) and the exclusive upper bound it filters with.
-MIN_FRAMES = 40
+#: The exclusive upper bound MDM filters clip lengths with.
 MAX_SOURCE_FRAMES = 200
 UNIT_LENGTH = 4
 

@@ -92,21 +92,15 @@ def test_binary_augmentation_end_to_end_and_resume(source, tmp_path):
     assert phi.tolist() == pytest.approx([-9.81, 0.0, 0.0]) and motion.shape == (263, 1, 196)
     again = augment(source, out, cfg, workers=1, progress=False)  # everything recorded: nothing re-simulated
     assert again.resumed == 3 and again.kept == summary.kept
-    with pytest.raises(ConfigError, match="other settings"):
-        augment(source, out, AugmentConfig(setting="binary", mode="quality"), workers=1, progress=False)
-
-
-def test_interrupted_run_resumes_the_missing_units(source, tmp_path):
-    out = tmp_path / "resume"
-    cfg = AugmentConfig(setting="binary", mode="fast", limit=2)
-    first = augment(source, out, cfg, workers=1, progress=False)
+    # an interrupted run: the unit without a record is simulated again, identically (deterministic per seed)
     record = out / "progress" / "000001.json"
     before = json.loads(record.read_text())
-    record.unlink()  # as if the run had stopped before this unit finished
-    second = augment(source, out, cfg, workers=1, progress=False)
-    assert second.resumed == first.units - 1 and second.kept == first.kept
-    after = json.loads(record.read_text())
-    assert after["d_l2"] == before["d_l2"]  # deterministic per seed
+    record.unlink()
+    third = augment(source, out, cfg, workers=1, progress=False)
+    assert third.resumed == 2 and third.kept == summary.kept
+    assert json.loads(record.read_text())["d_l2"] == before["d_l2"]
+    with pytest.raises(ConfigError, match="other settings"):
+        augment(source, out, AugmentConfig(setting="binary", mode="quality"), workers=1, progress=False)
 
 
 def test_bad_sources(tmp_path, source):
@@ -143,3 +137,10 @@ def test_ray_runs_the_same_code(source, tmp_path):
     a = json.loads((tmp_path / "local" / "progress" / "000005.json").read_text())
     b = json.loads((tmp_path / "ray" / "progress" / "000005.json").read_text())
     assert a["d_l2"] == b["d_l2"]
+
+
+def test_cli_reports_bad_input_without_a_traceback(tmp_path, capsys):
+    from simdiff.cli.dataset import main
+
+    assert main(["augment", str(tmp_path / "missing"), "--out", str(tmp_path / "o"), "--setting", "binary"]) == 2
+    assert "does not exist" in capsys.readouterr().err

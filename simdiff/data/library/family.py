@@ -6,12 +6,11 @@ from typing import Any, Callable
 
 import numpy as np
 
-from simdiff.data.folder import Caption
+from simdiff.data.folder import MIN_FRAMES, Caption
 from simdiff.data.library.body import FOOT_PITCH, SIDES, STAND_HEIGHT, TOE_OUT, TOE_REST_XZ, Tracks, foot_direction
 from simdiff.data.library.curves import frame_times, hermite
 from simdiff.skeleton import FPS, MAX_FRAMES
 
-MIN_FRAMES = 40  # the HumanML3D loader drops clips shorter than this
 
 
 @dataclasses.dataclass
@@ -37,10 +36,6 @@ def family(name: str) -> Callable[[Generator], Generator]:
 
 def frames_for(seconds: float) -> int:
     return int(np.clip(round(seconds * FPS), MIN_FRAMES, MAX_FRAMES))
-
-
-def side_word(side: str) -> str:
-    return side  # "left" / "right": the caption word is the side's name
 
 
 def other(side: str) -> str:
