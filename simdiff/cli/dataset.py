@@ -1,7 +1,7 @@
 """``simdiff-dataset``: build the built-in motion library, or a simulator-augmented dataset from any source.
 
 Examples:
-  simdiff-dataset library --out datasets/library                    # 1,500 clips, seed 0
+  simdiff-dataset library --out datasets/library                    # 2,000 clips, seed 0
   simdiff-dataset library --out /tmp/lib --clips 100 --seed 3
   simdiff-dataset augment datasets/library --out datasets/binary --setting binary
   simdiff-dataset augment datasets/library --out datasets/diverse --setting diverse --conditions 30 --mode fast
@@ -24,7 +24,7 @@ def _parser() -> argparse.ArgumentParser:
     sub = p.add_subparsers(dest="command", required=True)
     lib = sub.add_parser("library", help="write the built-in motion library in the HumanML3D folder format")
     lib.add_argument("--out", required=True, help="output folder (created)")
-    lib.add_argument("--clips", type=int, default=None, help="number of clips (default 1500)")
+    lib.add_argument("--clips", type=int, default=None, help="number of clips (default 2000)")
     lib.add_argument("--seed", type=int, default=0, help="library seed (same seed, same files)")
     aug = sub.add_parser("augment", help="replay a dataset in the simulator under Earth or randomised physics")
     aug.add_argument("src", help="source dataset folder (HumanML3D layout: the library or HumanML3D itself)")

@@ -29,7 +29,7 @@ log = logging.getLogger(__name__)
 ARTIFACT_SHARE = 0.3
 #: HumanML3D's split proportions (23,384 / 1,460 / 4,384).
 SPLIT_SHARES = {"train": 0.80, "val": 0.05, "test": 0.15}
-DEFAULT_CLIPS = 1500
+DEFAULT_CLIPS = 2000
 
 
 @dataclasses.dataclass(frozen=True)
