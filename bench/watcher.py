@@ -148,6 +148,7 @@ def run(argv: list[str]) -> str:
     daemon_args = ["--models", str(args.models)] if args.models else []
     model = {"model": args.model} if args.model else {}
 
+    load_before = os.getloadavg()[0]
     with tempfile.TemporaryDirectory(prefix="simdiff-bench-watch-") as folder:
         tmp = Path(folder)
         lat_i = pickup(tmp, False, args.pickups, [*daemon_args, "--no-warm"], model)
@@ -162,7 +163,9 @@ def run(argv: list[str]) -> str:
 
     lines = [
         f"Production `simdiff-watch` subprocesses on a local temporary folder; {os.cpu_count()} CPUs; model "
-        f"`{off['model']}`. The claim waits for the 0.5 s stability debounce by design.",
+        f"`{off['model']}`; load average {load_before:.1f} before, {os.getloadavg()[0]:.1f} after (other work on "
+        "the machine slows torch a lot: compare runs at similar load). The claim waits for the 0.5 s stability "
+        "debounce by design; polling adds up to its 1 s interval.",
         "",
         "| measure | value |",
         "|---|---|",
