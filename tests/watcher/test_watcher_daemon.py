@@ -223,9 +223,18 @@ def test_status_json_reports_stage_and_progress_while_running(run_daemon, monkey
 def test_several_workers_run_jobs_at_once(run_daemon, monkeypatch):
     monkeypatch.setenv("SIMDIFF_TEST_STEP_S", "0.1")
     d = run_daemon(workers=3)
-    start = time.monotonic()
     for i in range(6):
         drop(d.root, f"w{i}.json", {"prompt": "walk", "frames": 20})
-    wait_for(lambda: all(done(d.root, f"w{i}") for i in range(6)), 20, "six jobs")
-    # six 1 s jobs: about 2 s with three workers, 6 s with one
-    assert time.monotonic() - start < 4.5
+
+    def sampling_at_once() -> int:
+        n = 0
+        for path in (d.root / "processing").glob("*/status.json"):
+            try:
+                n += json.loads(path.read_text())["stage"] == "generate"
+            except (FileNotFoundError, ValueError):
+                pass
+        return n >= 3
+
+    wait_for(sampling_at_once, 20, "three jobs sampling at the same time", every=0.02)
+    wait_for(lambda: all(done(d.root, f"w{i}") for i in range(6)), 30, "six jobs")
+    assert len(list((d.root / "processing").iterdir())) == 0
