@@ -42,10 +42,11 @@ _FEET = ((7, 10), (8, 11))  # left (ankle, foot), right
 class CostWeights:
     centroid: float = 100.0
     centroid_low: float = 100.0
-    pose: float = 30.0
+    pose: float = 100.0
     torso: float = 10.0
+    heading: float = 0.0
     balance: float = 30.0
-    com_velocity: float = 2.0
+    com_velocity: float = 20.0
     stance_position: float = 5.0
     stance_slip: float = 2.0
     effort: float = 0.1
@@ -63,7 +64,11 @@ class ControllerConfig:
     knots: int = 4
     replan: float = 0.1
     sigma_body: float = 0.2
-    sigma_arms: float = 0.1
+    sigma_arms: float = 0.03
+    sigma_spine: float | None = 0.05  # None: sigma_body
+    update: str = "mppi"  # "best": execute the cheapest sample; "mppi": a cost-weighted average of the samples
+    temperature: float = 0.02  # mppi: weights exp(-(c - c_min) / (temperature * (c_median - c_min)))
+    noise: str = "full"  # "full": every actuator; "balance": a low-dimensional subspace of balance strategies
     velocity_feedforward: bool = True
     gravity_feedforward: bool = True
     cost_stride: int = 2  # evaluate costs every this many steps of the horizon
@@ -142,6 +147,40 @@ def _arm_mask(model: mujoco.MjModel, humanoid: Humanoid) -> np.ndarray:
     return np.array([any(k in n for k in ("shoulder", "elbow", "collar", "neck")) for n in names])
 
 
+def _noise_directions(model: mujoco.MjModel, cfg: ControllerConfig) -> np.ndarray:
+    """(d, nu) directions the planner perturbs, already scaled by their sigma.
+
+    "full": one per actuator (legs/torso ``sigma_body``, arms/neck/collars ``sigma_arms``). "balance": the
+    strategies a person balances with: each hip (3 axes), knee and ankle (2 axes) on its own, the three spine
+    joints bending together (2 axes), and each shoulder's swing (2 axes); 18 dimensions instead of 40.
+    """
+    names = [model.joint(model.actuator_trnid[a, 0]).name for a in range(model.nu)]
+    index = {n: i for i, n in enumerate(names)}
+    arms = np.array([any(k in n for k in ("shoulder", "elbow", "collar", "neck")) for n in names])
+    spine = np.array([n.startswith("spine") for n in names])
+    if cfg.noise == "full":
+        sig_spine = cfg.sigma_body if cfg.sigma_spine is None else cfg.sigma_spine
+        return np.diag(np.where(arms, cfg.sigma_arms, np.where(spine, sig_spine, cfg.sigma_body)))
+    if cfg.noise != "balance":
+        raise ValueError(f"ControllerConfig.noise: expected 'full' or 'balance', got {cfg.noise!r}")
+    rows = []
+    for side in ("left", "right"):
+        for joint in ("hip_x", "hip_y", "hip_z", "knee_y", "ankle_x", "ankle_y"):
+            row = np.zeros(model.nu)
+            row[index[f"{side}_{joint}"]] = cfg.sigma_body
+            rows.append(row)
+        for joint in ("shoulder_x", "shoulder_y"):
+            row = np.zeros(model.nu)
+            row[index[f"{side}_{joint}"]] = cfg.sigma_arms
+            rows.append(row)
+    for axis in ("x", "y"):
+        row = np.zeros(model.nu)
+        for spine in ("spine1", "spine2", "spine3"):
+            row[index[f"{spine}_{axis}"]] = cfg.sigma_body / np.sqrt(3.0)
+        rows.append(row)
+    return np.array(rows)
+
+
 class Tracker:
     """Runs the MPC loop for one reference under one environment. Not thread-safe; one per projection."""
 
@@ -155,6 +194,7 @@ class Tracker:
         self.execute = max(1, int(round(cfg.replan / self.dt)))
         self.nominal = _nominal_controls(humanoid, self.model, ref, cfg)
         self.sigma = np.where(_arm_mask(self.model, humanoid), cfg.sigma_arms, cfg.sigma_body)
+        self.directions = _noise_directions(self.model, cfg)  # (d, nu): noise = z @ directions, z ~ N(0, 1)
         self.knot_times = np.linspace(0.0, self.horizon - 1, cfg.knots)
         self.basis = self._basis(np.arange(self.horizon))  # (H, knots) linear interpolation weights
         self.wind = np.zeros((self.model.nbody, 6))
@@ -211,7 +251,13 @@ class Tracker:
         rtorso = rpos[:, _TORSO[1]] - rpos[:, _TORSO[0]]
         torso /= np.linalg.norm(torso, axis=-1, keepdims=True) + 1e-9
         rtorso /= np.linalg.norm(rtorso, axis=-1, keepdims=True) + 1e-9
-        cost += w.torso * (1.0 - np.sum(torso * rtorso, axis=-1))
+        cost += w.torso * np.linalg.norm(torso - rtorso, axis=-1)  # chord ~ angle (rad) for small tilts
+        if w.heading:
+            across = (pos[:, :, 1] - pos[:, :, 2] + pos[:, :, 16] - pos[:, :, 17])[..., :2]
+            racross = (rpos[:, 1] - rpos[:, 2] + rpos[:, 16] - rpos[:, 17])[..., :2]
+            across /= np.linalg.norm(across, axis=-1, keepdims=True) + 1e-9
+            racross /= np.linalg.norm(racross, axis=-1, keepdims=True) + 1e-9
+            cost += w.heading * np.linalg.norm(across - racross, axis=-1)
         feet = pos[:, :, [10, 11], :2]  # (K, S, 2, 2)
         rfeet = rpos[:, [10, 11], :2]
         sup = (feet * stance[None, :, :, None]).sum(axis=2) / np.maximum(n_st, 1)[None, :, None]
@@ -243,6 +289,33 @@ class Tracker:
         norm = np.linalg.norm(force)
         return force * (cap / norm) if norm > cap else force
 
+    def _average(self, costs: np.ndarray, offsets: np.ndarray) -> np.ndarray:
+        """MPPI: the samples' knots weighted by exp(-(c - c_min) / (T (c_median - c_min)))."""
+        finite = np.isfinite(costs)
+        c = costs[finite]
+        scale = self.cfg.temperature * max(float(np.median(c) - c.min()), 1e-9)
+        w = np.exp(-(c - c.min()) / scale)
+        return np.einsum("b,bku->ku", w / w.sum(), offsets[finite])
+
+    def _execute(self, data: mujoco.MjData, state: np.ndarray, plan: np.ndarray, n0: int, execute: int,
+                 ctrl: np.ndarray, sens_out: np.ndarray) -> tuple[np.ndarray, bool]:
+        """Step the averaged plan ``execute`` steps from ``state``; sensors land in ``sens_out``."""
+        model, full = self.model, mujoco.mjtState.mjSTATE_FULLPHYSICS.value
+        mujoco.mj_setState(model, data, state, full)
+        nominal = self._window(self.nominal, n0)
+        offsets = self.basis @ plan
+        if self.use_xfrc:
+            data.xfrc_applied[:] = ctrl[0, 0, model.nu:].reshape(model.nbody, 6)
+        t_expected = data.time + execute * self.dt
+        for i in range(execute):
+            data.ctrl[:] = nominal[i] + offsets[i]
+            mujoco.mj_step(model, data)
+            sens_out[n0 + i] = data.sensordata
+        data.xfrc_applied[:] = 0.0
+        out = np.empty(self.nstate)
+        mujoco.mj_getState(model, data, out, full)
+        return out, bool(np.isfinite(out).all() and abs(data.time - t_expected) < 1e-6)
+
     def run(self) -> Rollout:
         model, ref, cfg = self.model, self.ref, self.cfg
         data = mujoco.MjData(model)
@@ -259,7 +332,7 @@ class Tracker:
         k = cfg.samples
         while n0 < last:
             execute = min(self.execute, last - n0)
-            noise = self.rng.standard_normal((k, cfg.knots, model.nu)) * self.sigma
+            noise = self.rng.standard_normal((k, cfg.knots, len(self.directions))) @ self.directions
             offsets = np.broadcast_to(best_knots, (k, cfg.knots, model.nu)).copy()
             offsets[2:] += noise[2:]
             offsets[1] = 0.0
@@ -286,15 +359,24 @@ class Tracker:
             if not np.isfinite(costs[best]):
                 diverged_at = n0 * self.dt
                 log.warning("simulation diverged at %.2f s in every sampled rollout", diverged_at)
-                sens_out[n0:] = self.sens_buf[0, 0]
                 break
-            sens_out[n0:n0 + execute] = self.sens_buf[best, :execute]
-            state = self.state_buf[best, execute - 1].copy()
-            # Warm start: the winner's spline, shifted by what was executed.
-            shifted = self._basis(self.knot_times + execute)
-            best_knots = shifted @ offsets[best]
+            if cfg.update == "mppi":
+                plan = self._average(costs, offsets)
+                state, ok = self._execute(data, state, plan, n0, execute, ctrl, sens_out)
+                if not ok:
+                    diverged_at = n0 * self.dt
+                    log.warning("simulation diverged at %.2f s", diverged_at)
+                    break
+            else:
+                plan = offsets[best]
+                sens_out[n0:n0 + execute] = self.sens_buf[best, :execute]
+                state = self.state_buf[best, execute - 1].copy()
+            # Warm start: the executed spline, shifted by what was executed.
+            best_knots = self._basis(self.knot_times + execute) @ plan
             n0 += execute
-        if diverged_at is None:
+        if diverged_at is not None:  # hold the last good pose so the output stays finite
+            sens_out[n0:] = sens_out[n0 - 1] if n0 > 0 else self.sens_buf[0, 0]
+        else:
             mujoco.mj_setState(model, data, state, mujoco.mjtState.mjSTATE_FULLPHYSICS.value)
             mujoco.mj_forward(model, data)
             sens_out[last] = data.sensordata
