@@ -147,7 +147,9 @@ def run(request: Request, out_dir: Path, progress: Progress | None = None, *,
         guidance=request.guidance, model=resolve_model(request.model, models_dir),
         progress=lambda step, total: progress("generate", step, total),
     )
-    return deliver(request, motions, out_dir, progress, generate_s=time.perf_counter() - t0)
+    generate_s = time.perf_counter() - t0
+    log.info("%s: %d motion(s) of %d frames sampled in %.1fs", request.name, len(motions), request.frames, generate_s)
+    return deliver(request, motions, out_dir, progress, generate_s=generate_s)
 
 
 def deliver(request: Request, motions: Sequence[Any], out_dir: Path, progress: Progress | None = None, *,
