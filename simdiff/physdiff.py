@@ -59,8 +59,8 @@ class PhysicsProjectionHook:
     x0 is MDM's layout [B, 263, 1, T] of normalised features; ``mean``/``std`` ([263]) undo the normalisation;
     ``lengths`` ([B], default T) are the valid frames of each sample. ``project`` is the projection operator,
     ``project(joints, env, mode=, seed=) -> result with .joints, .success, .tracked, .reason``
-    (default :func:`simdiff.physics.project`). ``require_tracked=True`` keeps the model's x0 where the humanoid
-    fell or lost the motion, instead of using the failed rollout (PhysDiff's way, and the default).
+    (default :func:`simdiff.physics.project`). By default (PhysDiff's way) the rollout replaces x0 even where the
+    humanoid fell; ``require_tracked=True`` keeps the model's x0 for a rollout that lost the motion.
     """
 
     def __init__(self, env: Any, mean: Any, std: Any, steps: Sequence[int], *, lengths: Sequence[int] | None = None,
