@@ -12,7 +12,7 @@ import numpy as np
 import pytest
 from watchdog.events import EventsLostEvent
 
-from tests.watcher.conftest import drop, listing, wait_for
+from tests.watcher.conftest import drop, ledger, listing, wait_for
 from tests.watcher.mocap_job import mocap_job
 from watcher.daemon import Daemon, Settings
 
@@ -238,3 +238,35 @@ def test_several_workers_run_jobs_at_once(run_daemon, monkeypatch):
     wait_for(sampling_at_once, 20, "three jobs sampling at the same time", every=0.02)
     wait_for(lambda: all(done(d.root, f"w{i}") for i in range(6)), 30, "six jobs")
     assert len(list((d.root / "processing").iterdir())) == 0
+
+
+def _dead_token(host: str):
+    import subprocess
+    import sys
+
+    from watcher.claims import Token, process_start
+
+    child = subprocess.Popen([sys.executable, "-c", "pass"])
+    start = process_start(child.pid) or 1
+    child.wait()
+    return Token(host, child.pid, start)
+
+
+def test_crash_after_commit_is_cleaned_up_not_rerun(run_daemon, tmp_path: Path):
+    from watcher import claims
+    from watcher.claims import Token
+    from watcher.layout import Layout
+
+    layout = Layout.create(tmp_path / "hot")
+    dead = _dead_token(Token.mine().host)  # this host, process gone: recovered at start-up
+    (layout.incoming / "late.json").write_text('{"prompt": "walk"}')
+    claim = claims.claim_incoming(layout, "late.json", "late", dead)
+    (layout.incoming / "stray.json").write_text('{"prompt": "walk"}')
+    stray = claims.claim_incoming(layout, "stray.json", "stray", _dead_token(Token.mine().host))
+    stray.request.unlink()  # died between creating its claim and moving the request in
+    (layout.done / "late").mkdir()
+    (layout.done / "late" / "result.json").write_text(json.dumps({"job": {"claim": claim.token}}))
+    d = run_daemon()
+    wait_for(lambda: listing(d.root / "processing") == [], 10, "both dead claims to be cleaned up")
+    assert ledger(tmp_path) == []  # nothing ran again
+    assert listing(d.root / "done") == ["late"] and listing(d.root / "failed") == []
