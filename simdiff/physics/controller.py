@@ -71,7 +71,8 @@ class ControllerConfig:
     noise: str = "full"  # "full": every actuator; "balance": a low-dimensional subspace of balance strategies
     velocity_feedforward: bool = True
     gravity_feedforward: bool = True
-    cost_stride: int = 2  # evaluate costs every this many steps of the horizon
+    cost_stride: int = 2  # evaluate costs every this many planning steps of the horizon
+    plan_ratio: int = 1  # planning rollouts step this many simulation steps at once (cheaper, slightly wrong)
     threads: int = 2
     assist: float = 0.0  # cap of the root assist force as a fraction of body weight; 0 = strict physics
     weights: CostWeights = CostWeights()
@@ -197,6 +198,13 @@ class Tracker:
         self.directions = _noise_directions(self.model, cfg)  # (d, nu): noise = z @ directions, z ~ N(0, 1)
         self.knot_times = np.linspace(0.0, self.horizon - 1, cfg.knots)
         self.basis = self._basis(np.arange(self.horizon))  # (H, knots) linear interpolation weights
+        self.ratio = max(1, int(cfg.plan_ratio))
+        self.plan_at = np.arange(0, self.horizon, self.ratio)  # simulation-step offsets of the planning steps
+        self.plan_basis = self._basis(self.plan_at)
+        self.plan_model = self.model
+        if self.ratio > 1:
+            self.plan_model = mujoco.MjModel.from_xml_string(humanoid.xml.replace("</mujoco>", _sensors_xml(humanoid) + "\n</mujoco>"))
+            self.plan_model.opt.timestep = self.dt * self.ratio
         self.wind = np.zeros((self.model.nbody, 6))
         self.wind[self.model.body_mass > 0, :3] = wind_force
         self.wind[0] = 0.0
@@ -205,11 +213,11 @@ class Tracker:
         if self.use_xfrc:
             self.spec |= mujoco.mjtState.mjSTATE_XFRC_APPLIED.value
         self.nstate = mujoco.mj_stateSize(self.model, mujoco.mjtState.mjSTATE_FULLPHYSICS.value)
-        self.datas = [mujoco.MjData(self.model) for _ in range(max(1, cfg.threads))]
+        self.datas = [mujoco.MjData(self.plan_model) for _ in range(max(1, cfg.threads))]
         self.pool = mujoco.rollout.Rollout(nthread=cfg.threads if cfg.threads > 1 else 0)
         k = cfg.samples
-        self.state_buf = np.empty((k, self.horizon, self.nstate))
-        self.sens_buf = np.empty((k, self.horizon, self.model.nsensordata))
+        self.state_buf = np.empty((k, len(self.plan_at), self.nstate))
+        self.sens_buf = np.empty((k, len(self.plan_at), self.model.nsensordata))
         self.weight = 1.0  # body weight in N, set in run()
         self.assist_impulse = 0.0
 
@@ -230,9 +238,9 @@ class Tracker:
 
     def _costs(self, sens: np.ndarray, n0: int, offsets: np.ndarray) -> np.ndarray:
         w, ref, stride = self.cfg.weights, self.ref, self.cfg.cost_stride
-        steps = np.arange(0, self.horizon, stride)
-        steps[-1] = self.horizon - 1
-        times = np.minimum(n0 + steps, ref.num_steps - 1)
+        steps = np.arange(0, len(self.plan_at), stride)
+        steps[-1] = len(self.plan_at) - 1
+        times = np.minimum(n0 + self.plan_at[steps], ref.num_steps - 1)
         s = sens[:, steps]  # (K, S, nsens)
         pos = s[..., _POS].reshape(s.shape[0], len(steps), 22, 3)
         rpos = ref.joints[times]  # (S, 22, 3)
@@ -336,23 +344,25 @@ class Tracker:
             offsets = np.broadcast_to(best_knots, (k, cfg.knots, model.nu)).copy()
             offsets[2:] += noise[2:]
             offsets[1] = 0.0
-            ctrl = self._window(self.nominal, n0)[None] + np.einsum("hk,bku->bhu", self.basis, offsets)
+            ctrl = (self._window(self.nominal, n0)[self.plan_at][None]
+                    + np.einsum("hk,bku->bhu", self.plan_basis, offsets))
             if self.use_xfrc:
                 mujoco.mj_setState(model, data, state, mujoco.mjtState.mjSTATE_FULLPHYSICS.value)
                 wrench = self.wind.copy()
                 assist = self._assist(data, n0)
                 wrench[self.h.body_ids[0], :3] += assist
                 self.assist_impulse += float(np.linalg.norm(assist)) * execute * self.dt
-                xfrc = np.broadcast_to(wrench.reshape(-1), (k, self.horizon, wrench.size))
+                xfrc = np.broadcast_to(wrench.reshape(-1), (k, len(self.plan_at), wrench.size))
                 ctrl = np.concatenate([ctrl, xfrc], axis=-1)
-            self.pool.rollout([model] * k, self.datas, np.broadcast_to(state, (k, self.nstate)).copy(),
+            self.pool.rollout([self.plan_model] * k, self.datas, np.broadcast_to(state, (k, self.nstate)).copy(),
                               np.ascontiguousarray(ctrl), control_spec=self.spec, skip_checks=True,
-                              nstep=self.horizon, state=self.state_buf, sensordata=self.sens_buf,
+                              nstep=len(self.plan_at), state=self.state_buf, sensordata=self.sens_buf,
                               initial_warmstart=None, chunk_size=max(1, k // (2 * max(1, cfg.threads))))
             costs = self._costs(self.sens_buf, n0, offsets)
             # MuJoCo resets a diverged rollout (time jumps back) and NaN poisons the state: both disqualify.
             t_end = self.state_buf[:, -1, 0]
-            bad = ~np.isfinite(self.state_buf[:, :, :].sum(axis=(1, 2))) | (np.abs(t_end - (state[0] + self.horizon * self.dt)) > 1e-6)
+            t_want = state[0] + len(self.plan_at) * self.ratio * self.dt
+            bad = ~np.isfinite(self.state_buf.sum(axis=(1, 2))) | (np.abs(t_end - t_want) > 1e-6)
             costs[bad | ~np.isfinite(costs)] = np.inf
             best = int(np.argmin(costs))
             replans += 1
@@ -360,8 +370,8 @@ class Tracker:
                 diverged_at = n0 * self.dt
                 log.warning("simulation diverged at %.2f s in every sampled rollout", diverged_at)
                 break
-            if cfg.update == "mppi":
-                plan = self._average(costs, offsets)
+            if cfg.update == "mppi" or self.ratio > 1:
+                plan = self._average(costs, offsets) if cfg.update == "mppi" else offsets[best]
                 state, ok = self._execute(data, state, plan, n0, execute, ctrl, sens_out)
                 if not ok:
                     diverged_at = n0 * self.dt

@@ -1,0 +1,156 @@
+"""``python -m bench physics``: the physics projection on real clips, and its response to gravity and wind.
+
+Part 1 (every clip in ../shared/mocap/joints22, Earth gravity, no wind, strict physics): success / tracked /
+MPJPE per clip and seed for each mode, real-time factor per mode (simulated seconds per wall second, side by
+side in one run, with the machine's load average), and CLoSD physics metrics of the reference vs the rollouts
+(both shifted to their own lowest joint, HumanML3D's floor convention).
+Part 2 (the hop cmu_131_03 and the jump deepmimic_jump, over seeds): pelvis apex (highest pelvis height above
+the floor minus the first frame's) for g_z in {-1.62, -3.71, -9.81, -15, -20}; pelvis drift at the last frame
+relative to the same seed without wind, along the wind's axis, for w_x in {-10, -5, 5, 10} N and w_y = +-10 N.
+
+Options: ``--seeds 0,1,2``, ``--modes quality,fast``, ``--clips a,b`` (names without _joints22.npy),
+``--skip-env`` (part 1 only), ``--env-only``, ``--env-mode quality|fast``, ``--filmstrips DIR`` (a PNG per clip).
+"""
+from __future__ import annotations
+
+import argparse
+import os
+import time
+from pathlib import Path
+
+import numpy as np
+
+from simdiff.physics import Environment, project
+from simdiff.physics.wind import canonical_axes
+
+SHARED = Path(__file__).resolve().parents[1].parent / "shared" / "mocap" / "joints22"
+ENV_CLIPS = ("cmu_131_03", "deepmimic_jump")
+GRAVITIES = (-1.62, -3.71, -9.81, -15.0, -20.0)
+WINDS = ((-10.0, 0.0), (-5.0, 0.0), (5.0, 0.0), (10.0, 0.0), (0.0, -10.0), (0.0, 10.0))
+
+
+def _clips(names: list[str] | None) -> dict[str, np.ndarray]:
+    files = sorted(SHARED.glob("*_joints22.npy"))
+    if not files:
+        raise SystemExit(f"no clips found in {SHARED} (the benchmark reads ../shared/mocap/joints22)")
+    clips = {f.name.removesuffix("_joints22.npy"): np.load(f) for f in files}
+    return {k: v for k, v in clips.items() if not names or k in names}
+
+
+def _metrics(motions: list[np.ndarray]) -> dict[str, float]:
+    from simdiff.evaluation import physics_metrics
+
+    out = physics_metrics([m.astype(np.float64) for m in motions], floor="lowest_joint")
+    return {k: out[k] for k in ("penetration", "floating", "sliding", "skating_ratio")}
+
+
+def _tracking(clips: dict[str, np.ndarray], seeds: list[int], modes: list[str], filmstrips: Path | None) -> list[str]:
+    lines = ["### Real clips, Earth gravity, no wind, strict physics (no assist force)", "",
+             f"Load average before: {os.getloadavg()[0]:.1f} on {os.cpu_count()} cores "
+             "(the machine is shared; real-time factors are only comparable within this run).", "",
+             "| clip | s | mode | success | tracked | MPJPE mm (per seed) | root-rel mm | RT factor |",
+             "|---|---|---|---|---|---|---|---|"]
+    speed: dict[str, list[float]] = {m: [] for m in modes}
+    tracked_rate: dict[str, list[bool]] = {m: [] for m in modes}
+    rollouts: list[np.ndarray] = []
+    references: list[np.ndarray] = []
+    for name, joints in clips.items():
+        for mode in modes:
+            runs = [project(joints, Environment(), mode=mode, seed=s) for s in seeds]
+            speed[mode] += [r.realtime_factor for r in runs]
+            tracked_rate[mode] += [r.tracked for r in runs]
+            if mode == modes[0]:
+                rollouts += [r.joints for r in runs]
+                references.append(joints)
+                if filmstrips is not None:
+                    from simdiff.physics.filmstrip import write_filmstrip
+
+                    write_filmstrip(joints, runs[0].joints, filmstrips / f"{name}_{mode}.png",
+                                    title=f"{name}: {mode}, seed {seeds[0]}, MPJPE {runs[0].mpjpe_mm:.0f} mm")
+            lines.append(
+                f"| {name} | {(len(joints) - 1) / 20:.1f} | {mode} | {sum(r.success for r in runs)}/{len(runs)} | "
+                f"{sum(r.tracked for r in runs)}/{len(runs)} | {', '.join(f'{r.mpjpe_mm:.0f}' for r in runs)} | "
+                f"{', '.join(f'{r.mpjpe_rootrel_mm:.0f}' for r in runs)} | "
+                f"{np.mean([r.realtime_factor for r in runs]):.2f}x |")
+    lines += ["", "| mode | mean RT factor | ratio to first mode | tracked |", "|---|---|---|---|"]
+    base = np.mean(speed[modes[0]])
+    for mode in modes:
+        lines.append(f"| {mode} | {np.mean(speed[mode]):.2f}x | {np.mean(speed[mode]) / base:.2f} | "
+                     f"{sum(tracked_rate[mode])}/{len(tracked_rate[mode])} |")
+    ref_m, sim_m = _metrics(references), _metrics(rollouts)
+    lines += ["", f"Physics metrics ({modes[0]} mode, all seeds; each clip on its own lowest joint):", "",
+              "| motion | penetration mm | floating mm | sliding mm/frame | skating ratio |", "|---|---|---|---|---|",
+              *(f"| {label} | {m['penetration']:.2f} | {m['floating']:.2f} | {m['sliding']:.3f} | "
+                f"{m['skating_ratio']:.3f} |" for label, m in (("reference", ref_m), ("rollout", sim_m)))]
+    return lines
+
+
+def _apex(result, joints: np.ndarray) -> float:
+    return float(result.joints[:, 0, 1].max() - result.joints[0, 0, 1])
+
+
+def _environment(clips: dict[str, np.ndarray], seeds: list[int], mode: str) -> list[str]:
+    lines = [f"### Environment response ({mode} mode, seeds {seeds})", "",
+             "Pelvis apex = highest pelvis height minus the first frame's (m), mean over seeds; falls counted.", "",
+             "| clip | " + " | ".join(f"g={g:g}" for g in GRAVITIES) + " | monotone |",
+             "|---|" + "---|" * (len(GRAVITIES) + 1)]
+    for name in ENV_CLIPS:
+        if name not in clips:
+            continue
+        joints = clips[name]
+        cells, means = [], []
+        for g in GRAVITIES:
+            runs = [project(joints, Environment(gravity=g), mode=mode, seed=s) for s in seeds]
+            apex = [_apex(r, joints) for r in runs]
+            means.append(np.mean(apex))
+            cells.append(f"{np.mean(apex):.3f} ({', '.join(f'{a:.2f}' for a in apex)}; "
+                         f"falls {sum(r.fell for r in runs)})")
+        mono = all(a >= b for a, b in zip(means, means[1:]))
+        lines.append(f"| {name} | " + " | ".join(cells) + f" | {'yes' if mono else 'NO'} |")
+    lines += ["", "Drift = last-frame pelvis displacement relative to the same seed without wind, along the wind's "
+              "canonical axis (m), mean (per seed); wind acts on every body segment (simdiff.physics.wind).", "",
+              "| clip | " + " | ".join(f"w=({w[0]:g},{w[1]:g})" for w in WINDS) + " | follows sign and size |",
+              "|---|" + "---|" * (len(WINDS) + 1)]
+    for name in ENV_CLIPS:
+        if name not in clips:
+            continue
+        joints = clips[name]
+        left, forward = canonical_axes(joints)
+        calm = {s: project(joints, Environment(), mode=mode, seed=s) for s in seeds}
+        cells, drift_by_wind = [], {}
+        for wind in WINDS:
+            axis, sign = (left, np.sign(wind[0])) if wind[0] else (forward, np.sign(wind[1]))
+            drifts, falls = [], 0
+            for s in seeds:
+                r = project(joints, Environment(wind=wind), mode=mode, seed=s)
+                falls += r.fell
+                d = r.joints[-1, 0] - calm[s].joints[-1, 0]
+                drifts.append(float(d[[0, 2]] @ axis[[0, 2]]))
+            drift_by_wind[wind] = (np.mean(drifts), sign)
+            cells.append(f"{np.mean(drifts):+.2f} ({', '.join(f'{d:+.2f}' for d in drifts)}; falls {falls})")
+        x = [drift_by_wind[w][0] for w in WINDS[:4]]
+        ok = x[0] < x[1] < 0 < x[2] < x[3] and drift_by_wind[WINDS[4]][0] < 0 < drift_by_wind[WINDS[5]][0]
+        lines.append(f"| {name} | " + " | ".join(cells) + f" | {'yes' if ok else 'NO'} |")
+    return lines
+
+
+def run(argv: list[str]) -> str:
+    p = argparse.ArgumentParser(prog="python -m bench physics", description=__doc__.split("\n\n")[0])
+    p.add_argument("--seeds", default="0,1,2")
+    p.add_argument("--modes", default="quality,fast")
+    p.add_argument("--clips", default="")
+    p.add_argument("--skip-env", action="store_true")
+    p.add_argument("--env-only", action="store_true")
+    p.add_argument("--env-mode", default="quality", choices=("quality", "fast"))
+    p.add_argument("--filmstrips", type=Path)
+    args = p.parse_args(argv)
+    seeds = [int(s) for s in args.seeds.split(",")]
+    clips = _clips([c for c in args.clips.split(",") if c] or None)
+    start = time.perf_counter()
+    lines: list[str] = []
+    if not args.env_only:
+        lines += _tracking(clips, seeds, args.modes.split(","), args.filmstrips)
+    if not args.skip_env:
+        lines += [""] + _environment(clips, seeds, args.env_mode)
+    lines += ["", f"Wall time {time.perf_counter() - start:.0f} s; load average after {os.getloadavg()[0]:.1f}."]
+    return "\n".join(lines)
