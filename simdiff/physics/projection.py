@@ -71,6 +71,7 @@ class Projection:
     floor_slope: float = 0.0
     simulated_frames: tuple[int, int] = (0, 0)
     mass_kg: float = 0.0
+    windows: int = 1  # > 1: simulated as overlapping windows restarted from the reference (dataset use only)
 
     def to_dict(self) -> dict[str, Any]:
         """JSON-ready summary (everything but the joints)."""
@@ -149,12 +150,56 @@ def _failed(joints: np.ndarray, reason: str, env: Environment, mode: str, seed: 
                       assist_impulse=0.0, wall_s=time.perf_counter() - start, mode=mode, seed=seed, environment=env)
 
 
+def window_spans(frames: int, window: float | None, overlap: float, fps: float = FPS) -> list[tuple[int, int]]:
+    """[start, stop) frame spans of overlapping windows covering ``frames`` (one span when ``window`` is None)."""
+    if window is None or (frames - 1) / fps <= window:
+        return [(0, frames)]
+    size = max(2, int(round(window * fps)) + 1)
+    step = max(1, size - 1 - int(round(overlap * fps)))
+    spans, start = [], 0
+    while True:
+        stop = min(frames, start + size)
+        spans.append((start, stop))
+        if stop == frames:
+            return spans
+        start += step
+
+
+def _track_windows(humanoid, ref, env, wind, cfg, seed: int, spans: list[tuple[int, int]]):
+    """Track each span from the reference state at its start; cross-fade the overlaps (dataset use only)."""
+    parts = [track(humanoid, ref.window(a, b), env, wind, cfg, seed * 1009 + i) for i, (a, b) in enumerate(spans)]
+    if len(parts) == 1:
+        return parts[0]
+    joints = np.zeros((spans[-1][1], 22, 3))
+    weight = np.zeros(spans[-1][1])
+    for i, ((a, b), part) in enumerate(zip(spans, parts)):
+        ramp = np.ones(b - a)
+        if i > 0:  # fade in over the overlap with the previous window
+            n = spans[i - 1][1] - a
+            ramp[:n] = np.linspace(0.0, 1.0, n + 2)[1:-1]
+        if i < len(spans) - 1:  # fade out over the overlap with the next one
+            n = b - spans[i + 1][0]
+            ramp[len(ramp) - n:] = np.linspace(1.0, 0.0, n + 2)[1:-1]
+        joints[a:b] += part.joints * ramp[:, None, None]
+        weight[a:b] += ramp
+    joints /= weight[:, None, None]
+    diverged = [p for p in parts if p.diverged]
+    return dataclasses.replace(
+        parts[0], joints=joints, pelvis_height=joints[:, 0, 2].copy(), diverged=bool(diverged),
+        diverged_at=diverged[0].diverged_at if diverged else None,
+        assist_impulse=sum(p.assist_impulse for p in parts), replans=sum(p.replans for p in parts))
+
+
 def project(joints: Any, env: Environment | None = None, mode: str = "quality", seed: int = 0, *,
-            stats: Any = None, config: ControllerConfig | None = None, fps: float = FPS) -> Projection:
+            stats: Any = None, config: ControllerConfig | None = None, fps: float = FPS,
+            window: float | None = None, overlap: float = 0.5) -> Projection:
     """Simulate ``joints`` (T, 22, 3), 20 fps, Y up, under ``env`` and return the physically plausible rollout.
 
     ``mode``: "quality" (MPC, 64 samples) or "fast" (24 samples, shorter horizon); ``config`` overrides it.
-    Deterministic in (joints, env, mode/config, seed).
+    ``window`` (seconds, dataset use only): simulate overlapping windows of that length, each started from the
+    reference state at its start, cross-faded over ``overlap`` seconds. Each window is physical, the seams are not
+    (the body is put back on the reference); use it to keep long clips for training data, never for verification.
+    Deterministic in (joints, env, mode/config, seed, window).
     """
     start = time.perf_counter()
     env = Environment() if env is None else env
@@ -171,7 +216,8 @@ def project(joints: Any, env: Environment | None = None, mode: str = "quality", 
         flat = floor.flatten(clip)
         humanoid = build_humanoid(BodyMeasure.from_joints(flat, stance_flags(flat, fps)), env)
         ref = retarget(humanoid, clip, floor, env.steps_per_frame, fps)
-        rollout = track(humanoid, ref, env, wind_vector(clip, env.wind), cfg, seed)
+        spans = window_spans(len(clip), window, overlap, fps)
+        rollout = _track_windows(humanoid, ref, env, wind_vector(clip, env.wind), cfg, seed, spans)
     except Exception as exc:  # the contract: a well-formed motion gets a report, never a crash
         log.exception("physics projection failed inside the simulator")
         return _failed(arr, f"simulation error: {type(exc).__name__}: {exc}", env, mode, seed, start)
@@ -210,5 +256,5 @@ def project(joints: Any, env: Environment | None = None, mode: str = "quality", 
         wall_s=wall, mode=mode if config is None else "custom", seed=seed, environment=env,
         realtime_factor=(len(clip) - 1) / fps / wall, ik_error_mm=float(ref.ik_error.mean() * 1000),
         max_error_mm=float(err.max() * 1000), max_error_rootrel_mm=float(err_rel.max() * 1000),
-        floor_slope=floor.slope, simulated_frames=(first, stop), mass_kg=humanoid.mass,
+        floor_slope=floor.slope, simulated_frames=(first, stop), mass_kg=humanoid.mass, windows=len(spans),
     )

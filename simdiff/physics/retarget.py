@@ -134,6 +134,17 @@ class Reference:
     def num_frames(self) -> int:
         return int(self.qpos.shape[0])
 
+    def window(self, start: int, stop: int) -> "Reference":
+        """Frames [start, stop) as a reference of their own (the controller starts from its first state)."""
+        spf = self.steps_per_frame
+        steps = slice(start * spf, (stop - 1) * spf + 1)
+        frames = slice(start, stop)
+        return dataclasses.replace(
+            self, qpos=self.qpos[frames], qvel=self.qvel[frames], targets=self.targets[frames],
+            ik_error=self.ik_error[frames], stance=self.stance[frames], com=self.com[frames],
+            hinge_qpos=self.hinge_qpos[steps], hinge_qvel=self.hinge_qvel[steps], joints=self.joints[steps],
+            com_sim=self.com_sim[steps], com_vel_sim=self.com_vel_sim[steps], stance_sim=self.stance_sim[steps])
+
     @property
     def num_steps(self) -> int:
         return int(self.hinge_qpos.shape[0])

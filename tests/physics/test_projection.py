@@ -94,3 +94,22 @@ def test_wind_points_along_the_clips_canonical_axes(hop):
     wrench = wind_wrench(h.model, np.array([1.0, 2.0, 0.0]))
     assert wrench[:, 0].sum() == pytest.approx(segment_count(h.model))
     assert (wrench[:, 3:] == 0).all() and (wrench[0] == 0).all()
+
+
+def test_window_spans_cover_the_clip_with_overlaps():
+    from simdiff.physics.projection import window_spans
+
+    assert window_spans(36, 3.0, 0.5) == [(0, 36)]
+    spans = window_spans(184, 3.0, 0.5)
+    assert spans[0] == (0, 61) and spans[-1][1] == 184
+    for (a0, b0), (a1, b1) in zip(spans, spans[1:]):
+        assert a1 < b0 and b0 - a1 == 11  # 0.5 s overlap plus the shared frame
+
+
+def test_windowed_projection_restarts_each_window_from_the_reference(hop):
+    clip = hop[:30]
+    result = project(clip, config=TINY, window=0.6, overlap=0.2)
+    assert result.windows > 1 and result.joints.shape == clip.shape
+    assert np.isfinite(result.joints).all()
+    # The second window starts from the reference state, so its first frame is close to the input's.
+    assert np.linalg.norm(result.joints[0] - clip[0], axis=-1).mean() < 0.02
