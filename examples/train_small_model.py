@@ -90,7 +90,7 @@ def build_dataset(joints_dir: Path, captions: dict[str, list[str]], out: Path, s
     return out
 
 
-def bundle(run_model_dir: Path, dest: Path) -> Path:
+def bundle(run_model_dir: Path, dest: Path, **meta: object) -> Path:
     """Copy a trained backbone into a model folder with fresh (zero W_up) adapters, so the file already has the
     final shape: alpha and phi are accepted and have no effect until adapters are trained on phi-labelled data."""
     from simdiff.model import AdapterConfig, SimDiffModel, load_checkpoint, save_checkpoint
@@ -100,7 +100,7 @@ def bundle(run_model_dir: Path, dest: Path) -> Path:
     model.backbone.load_state_dict(trained.model.backbone.state_dict())
     if trained.model.adapters is not None:
         model.adapters.load_state_dict(trained.model.adapters.state_dict())
-    meta = {**trained.meta, "adapters_trained": trained.model.adapters is not None}
+    meta = {**trained.meta, "adapters_trained": trained.model.adapters is not None, **meta}
     path = save_checkpoint(dest / "model.pt", model, schedule=trained.config.schedule,
                            stats=(trained.mean, trained.std), meta=meta)
     return path

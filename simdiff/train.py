@@ -308,7 +308,7 @@ def _save(config: TrainConfig, out: Path, model: SimDiffModel, optimizer: torch.
                 "optimizer": optimizer.state_dict(), "ema": None if ema is None else ema.shadow,
                 "rng": torch.get_rng_state()}, tmp)
     os.replace(tmp, out / STATE_FILE)
-    meta = {**config.meta, "mode": config.mode, "steps": step, "data": str(config.data),
+    meta = {**config.meta, "mode": config.mode, "steps": step, "dataset": str(config.data),
             "final_loss": history[-1][1] if history else None}
     if ema is not None:
         ema.swap()  # the saved model is the averaged one, as MDM samples from model_avg
