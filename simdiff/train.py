@@ -242,39 +242,46 @@ def train(config: TrainConfig, progress: Callable[[int, int, float], Any] | None
     last_save = start
     running: list[float] = []
     batches = _batches(loader, sampler)
-    while step < config.steps:
-        batch = next(batches)
-        motion, mask = (t.to(device) for t in _crop(batch, config.pad_to))
-        text = encoder.encode(batch["text"]).to(device)
-        phi = batch["phi"].to(device) if config.mode == "adapters" else None
-        if phi is not None and model.adapter_config.sim_encoder == "categorical":
-            phi = torch.zeros(phi.shape[0], dtype=torch.long, device=device)
+    try:
+        while step < config.steps:
+            batch = next(batches)
+            motion, mask = (t.to(device) for t in _crop(batch, config.pad_to))
+            text = encoder.encode(batch["text"]).to(device)
+            phi = batch["phi"].to(device) if config.mode == "adapters" else None
+            if phi is not None and model.adapter_config.sim_encoder == "categorical":
+                phi = torch.zeros(phi.shape[0], dtype=torch.long, device=device)
 
-        def denoiser(x_t: torch.Tensor, t: torch.Tensor) -> torch.Tensor:
-            with autocast:
-                return net(x_t, t, text, phi=phi, alpha=1.0, frame_mask=mask).float()
+            def denoiser(x_t: torch.Tensor, t: torch.Tensor) -> torch.Tensor:
+                with autocast:
+                    return net(x_t, t, text, phi=phi, alpha=1.0, frame_mask=mask).float()
 
-        loss = diffusion.training_loss(denoiser, motion, mask).mean()  # mask [B,1,1,T] broadcasts over features
-        optimizer.zero_grad(set_to_none=True)
-        loss.backward()
-        optimizer.step()
-        if ema is not None:
-            ema.update()
-        step += 1
-        running.append(float(loss.detach()))
+            loss = diffusion.training_loss(denoiser, motion, mask).mean()  # mask [B,1,1,T] broadcasts over features
+            optimizer.zero_grad(set_to_none=True)
+            loss.backward()
+            optimizer.step()
+            if ema is not None:
+                ema.update()
+            step += 1
+            running.append(float(loss.detach()))
+            if rank == 0:
+                bar.update(1)  # type: ignore[union-attr]
+                if progress is not None:
+                    progress(step, config.steps, running[-1])
+                if step % config.log_every == 0 or step == config.steps:
+                    history.append((step, float(np.mean(running)), round(time.monotonic() - start, 2)))
+                    bar.set_postfix(loss=f"{history[-1][1]:.4f}")  # type: ignore[union-attr]
+                    running = []
+            if _should_stop(config, start, distributed, device):
+                break
+            if rank == 0 and time.monotonic() - last_save >= config.checkpoint_minutes * 60:
+                _save(config, out, model, optimizer, ema, step, history, mean_std)
+                last_save = time.monotonic()
+    except KeyboardInterrupt:  # Ctrl-C: leave a checkpoint that --resume continues from
         if rank == 0:
-            bar.update(1)  # type: ignore[union-attr]
-            if progress is not None:
-                progress(step, config.steps, running[-1])
-            if step % config.log_every == 0 or step == config.steps:
-                history.append((step, float(np.mean(running)), round(time.monotonic() - start, 2)))
-                bar.set_postfix(loss=f"{history[-1][1]:.4f}")  # type: ignore[union-attr]
-                running = []
-        if _should_stop(config, start, distributed, device):
-            break
-        if rank == 0 and time.monotonic() - last_save >= config.checkpoint_minutes * 60:
+            log.warning("interrupted at step %d; saving %s for --resume", step, out / STATE_FILE)
+            bar.close()  # type: ignore[union-attr]
             _save(config, out, model, optimizer, ema, step, history, mean_std)
-            last_save = time.monotonic()
+        raise
     if running and rank == 0:
         history.append((step, float(np.mean(running)), round(time.monotonic() - start, 2)))
     path = out / "model.pt"

@@ -91,6 +91,25 @@ def test_backbone_run_writes_checkpoint_loss_curve_and_resumes(tiny_dataset, tmp
     assert [int(r["step"]) for r in csv.DictReader(open(out / "loss.csv"))] == [1, 2, 3, 4, 5]
 
 
+def test_periodic_checkpoints_and_interrupt_leave_a_resumable_state(tiny_dataset, tmp_path):
+    out = tmp_path / "periodic"
+    seen = []
+
+    def progress(step, total, loss):
+        seen.append((step, (out / "train_state.pt").is_file()))
+        if step == 3:
+            raise KeyboardInterrupt  # as Ctrl-C would, mid-run
+
+    with pytest.raises(KeyboardInterrupt):
+        train(TrainConfig(data=str(tiny_dataset), out_dir=str(out), steps=10, checkpoint_minutes=1e-9,
+                          precision="bf16", **TINY_TRAIN), progress=progress)
+    assert seen == [(1, False), (2, True), (3, True)]  # saved after every step (checkpoint_minutes ~ 0)
+    state = torch.load(out / "train_state.pt", weights_only=True)
+    assert state["step"] == 3 and all(np.isfinite(h[1]) for h in state["history"])  # bf16 losses are finite
+    assert train(TrainConfig(data=str(tiny_dataset), out_dir=str(out), steps=4, resume=True,
+                             **TINY_TRAIN)).steps == 4
+
+
 def test_cli_help_and_bad_arguments(capsys):
     from simdiff.cli.train import main
 
