@@ -342,8 +342,9 @@ def _restore(path: Path, model: SimDiffModel, optimizer: torch.optim.Optimizer,
         for n, value in state["trainable"].items():
             params[n].copy_(value)
     optimizer.load_state_dict(state["optimizer"])
-    if ema is not None and state.get("ema") is not None:
-        ema.shadow = {k: v.to(params[k].device) for k, v in state["ema"].items()}
+    if ema is not None:  # a run that had no EMA before starts its average at the restored weights
+        saved = state.get("ema") or {k: p.detach() for k, p in ema.params.items()}
+        ema.shadow = {k: v.to(params[k].device).clone() for k, v in saved.items()}
     torch.set_rng_state(state["rng"])
     return int(state["step"]), [tuple(h) for h in state["history"]]  # type: ignore[misc]
 
