@@ -5,7 +5,7 @@ Everything runs the production ``simdiff-watch`` (``python -m watcher.cli``) as 
 - pickup latency: a request renamed into incoming/ -> the daemon's claim (the file leaves incoming/), one request
   at a time on an idle daemon, under inotify and under polling;
 - jobs per hour for a typical request (6 s, ddim50, USD + BVH + NPZ), verification off and on, plus the
-  per-stage timings the result files report;
+  per-stage timings the result files report; verification off is also run with OpenMP spin-waiting, side by side;
 - the idle daemon's CPU (share of one core over ``--idle`` seconds, model loaded) and resident memory.
 
 Options: --jobs N (per throughput run, default 3), --pickups N (default 20), --idle S (default 10),
@@ -31,10 +31,10 @@ CLK_TCK = os.sysconf("SC_CLK_TCK")
 
 
 class Daemon:
-    def __init__(self, root: Path, *args: str):
+    def __init__(self, root: Path, *args: str, env: dict[str, str] | None = None):
         self.root = root
         self.log = open(root.parent / f"{root.name}.log", "wb")
-        env = {**os.environ, "PYTHONPATH": str(REPO)}
+        env = {**os.environ, "PYTHONPATH": str(REPO), **(env or {})}
         self.proc = subprocess.Popen([sys.executable, "-m", "watcher.cli", "--dir", str(root), *args],
                                      stdout=self.log, stderr=subprocess.STDOUT, env=env, cwd=REPO)
         _wait(lambda: (root / "incoming").is_dir(), 60, "daemon start")
@@ -105,10 +105,11 @@ def pickup(tmp: Path, poll: bool, n: int, daemon_args: list[str], model: dict) -
     return latencies
 
 
-def throughput(tmp: Path, verify: bool, jobs: int, daemon_args: list[str], model: dict, idle_s: float) -> dict:
+def throughput(tmp: Path, verify: bool, jobs: int, daemon_args: list[str], model: dict, idle_s: float,
+               env: dict[str, str] | None = None) -> dict:
     """Jobs per hour for ``jobs`` typical requests dropped at once (after one warm-up job); idle cost first."""
-    root = tmp / f"throughput-verify-{'on' if verify else 'off'}"
-    d = Daemon(root, *daemon_args)
+    root = tmp / f"throughput-verify-{'on' if verify else 'off'}{'-' + '-'.join(env.values()) if env else ''}"
+    d = Daemon(root, *daemon_args, env=env)
     request = {**TYPICAL, "verify": verify, **model}
     out: dict = {}
     try:
@@ -154,6 +155,7 @@ def run(argv: list[str]) -> str:
         lat_i = pickup(tmp, False, args.pickups, [*daemon_args, "--no-warm"], model)
         lat_p = pickup(tmp, True, args.pickups, [*daemon_args, "--no-warm"], model)
         off = throughput(tmp, False, args.jobs, daemon_args, model, args.idle)
+        spin = throughput(tmp, False, args.jobs, daemon_args, model, 0, env={"OMP_WAIT_POLICY": "ACTIVE"})
         on = throughput(tmp, True, args.jobs, daemon_args, model, 0) if args.verify_run else None
 
     def ms(values: list[float]) -> str:
@@ -174,6 +176,9 @@ def run(argv: list[str]) -> str:
         f"| typical request (6 s, ddim50, USD+BVH+NPZ), verify off | {off['jobs_per_hour']:.0f} jobs/hour "
         f"({off['job_s']:.1f} s/job: generate {off['generate_s']:.1f} s, export {off['export_s']:.1f} s) |",
     ]
+    lines.append(f"| same, OpenMP spin-waiting (`OMP_WAIT_POLICY=ACTIVE`; the CLIs default to PASSIVE) | "
+                 f"{spin['jobs_per_hour']:.0f} jobs/hour ({spin['job_s']:.1f} s/job: generate {spin['generate_s']:.1f} s)"
+                 f"; {spin['job_s'] / off['job_s']:.2f}x the time per job of PASSIVE |")
     if on is not None:
         lines.append(f"| typical request, verify on | {on['jobs_per_hour']:.0f} jobs/hour ({on['job_s']:.1f} s/job: "
                      f"generate {on['generate_s']:.1f} s, verify {on['verify_s']:.1f} s, export {on['export_s']:.1f} s) |")

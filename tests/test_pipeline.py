@@ -177,3 +177,47 @@ def test_a_motion_the_simulator_refuses_is_reported_not_fatal(models, tmp_path):
     assert report["simulated"] is False and "not simulated" in report["reason"]
     assert result["verification"]["success"] is False
     assert [o["path"] for o in result["outputs"]] == ["job.npz"]
+
+
+@pytest.mark.slow
+def test_bundled_model_through_the_production_daemon_with_verification(tmp_path):
+    """The whole product: simdiff-watch (subprocess) + the bundled default model + MuJoCo verification."""
+    import subprocess
+    import sys
+    import time
+
+    from simdiff.generation import DEFAULT_MODEL, available_models
+
+    if DEFAULT_MODEL not in available_models():
+        pytest.skip(f"the bundled model {DEFAULT_MODEL} is not installed")
+    root = tmp_path / "hot"
+    proc = subprocess.Popen([sys.executable, "-m", "watcher.cli", "--dir", str(root)], stdout=subprocess.DEVNULL,
+                            stderr=subprocess.PIPE)
+    try:
+        deadline = time.monotonic() + 60
+        while not (root / "incoming").is_dir() and time.monotonic() < deadline:
+            time.sleep(0.1)
+        body = {"prompt": "a person jumps forward", "gravity": -1.62, "wind": [2, 0], "seconds": 2, "seed": 3,
+                "sampler": "ddim:10", "export_simulated": True, "formats": ["usd", "bvh", "npz"]}
+        (root / "incoming" / ".moon.json.tmp").write_text(json.dumps(body))
+        (root / "incoming" / ".moon.json.tmp").rename(root / "incoming" / "moon.json")
+        result_path = root / "done" / "moon" / "result.json"
+        deadline = time.monotonic() + 600
+        while not result_path.exists() and time.monotonic() < deadline:
+            assert not (root / "failed" / "moon.error.json").exists(), (root / "failed" / "moon.error.json").read_text()
+            time.sleep(0.5)
+        result = json.loads(result_path.read_text())
+    finally:
+        proc.terminate()
+        proc.wait(60)
+    assert result["samples"][0]["meta"]["model"] == DEFAULT_MODEL
+    report = result["samples"][0]["verification"]
+    assert report["environment"]["gravity"] == -1.62 and report["environment"]["wind"] == [2.0, 0.0]
+    assert isinstance(report["success"], bool) and isinstance(report["tracked"], bool)
+    names = sorted(o["path"] for o in result["outputs"])
+    if report.get("simulated"):
+        assert names == ["moon.bvh", "moon.npz", "moon.usda", "moon_sim.bvh", "moon_sim.npz", "moon_sim.usda"]
+    else:
+        assert names == ["moon.bvh", "moon.npz", "moon.usda"]
+    with np.load(root / "done" / "moon" / "moon.npz") as npz:
+        assert npz["joints"].shape == (40, 22, 3)

@@ -4,6 +4,7 @@ from __future__ import annotations
 import argparse
 import functools
 import logging
+import os
 import signal
 import sys
 import threading
@@ -58,6 +59,10 @@ def main(argv: Sequence[str] | None = None, run_job: RunJob | None = None) -> in
     """Entry point; ``run_job`` replaces ``simdiff.pipeline.run`` (tests and benchmarks inject small real jobs)."""
     args = build_parser().parse_args(argv)
     logging.basicConfig(level=args.log_level, format="%(asctime)s %(levelname)s %(name)s: %(message)s")
+    # Before torch loads: under any CPU contention (other jobs, --workers > 1, MuJoCo beside sampling) OpenMP's
+    # spin-waiting made DDIM-50 sampling 5-20x slower on the 2-core machine (1.7 s vs 10-28 s); passive waiting
+    # did not (python -m bench watcher compares both). An explicit setting in the environment wins.
+    os.environ.setdefault("OMP_WAIT_POLICY", "PASSIVE")
     if args.workers < 1:
         print(f"simdiff-watch: --workers must be at least 1, got {args.workers}", file=sys.stderr)
         return 2

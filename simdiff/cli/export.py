@@ -10,6 +10,7 @@ import argparse
 import dataclasses
 import json
 import logging
+import os
 import re
 import shutil
 import sys
@@ -176,6 +177,10 @@ def summary(jobs: Sequence[Job]) -> str:
 def main(argv: Sequence[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
     logging.basicConfig(level=args.log_level, format="%(levelname)s %(name)s: %(message)s")
+    # Before torch loads: under any CPU contention (other jobs, --workers > 1, MuJoCo beside sampling) OpenMP's
+    # spin-waiting made DDIM-50 sampling 5-20x slower on the 2-core machine (1.7 s vs 10-28 s); passive waiting
+    # did not (python -m bench watcher compares both). An explicit setting in the environment wins.
+    os.environ.setdefault("OMP_WAIT_POLICY", "PASSIVE")
     extra = overrides(args)
     if args.inputs:
         jobs = collect(args.inputs)
