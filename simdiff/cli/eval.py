@@ -1,0 +1,66 @@
+"""``simdiff-eval``: the paper's evaluation of a model on the built-in test split, as a Markdown report with plots.
+
+Examples:
+  simdiff-eval --quick                                   # CI sizes, the bundled default model, docs/eval/quick
+  simdiff-eval --out docs/eval/full                      # full sizes (about an hour on 2 CPU cores)
+  simdiff-eval --model runs/adapters/model.pt --samples 96 --replications 3 --out /tmp/eval
+  simdiff-eval --model simdiff-small --data /path/to/HumanML3D --out eval_hml3d
+
+Writes OUT/README.md (Table 1 and 2 analogues beside the paper's rows, environment-response plots, inference
+time as side-by-side ratios, every target of the bundled-model issue with its gap and cause), the PNG plots and
+OUT/results.json. Timings are medians of repeats in one run; read them as ratios.
+"""
+from __future__ import annotations
+
+import argparse
+import logging
+import os
+import shlex
+import sys
+
+
+def build_parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(prog="simdiff-eval", description=__doc__.split("\n")[0],
+                                epilog=__doc__.split("\n", 2)[2], formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("--model", help="bundled model name or checkpoint path (default: the bundled default)")
+    p.add_argument("--data", default="datasets/library", help="HumanML3D-format folder with a test split")
+    p.add_argument("--out", help="report folder (default: docs/eval/quick with --quick, else docs/eval/full)")
+    p.add_argument("--quick", action="store_true", help="CI sizes: ddim50 only, 32 samples, 1 replication")
+    p.add_argument("--samples", type=int, help="text-motion samples per replication (a multiple of 32)")
+    p.add_argument("--replications", type=int, help="replications of the ddim50 rows")
+    p.add_argument("--projection-mode", choices=("fast", "quality"), help="physics controller mode (default fast)")
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--threads", type=int, default=1, help="torch CPU threads (1: steadiest on a shared machine)")
+    return p
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = build_parser().parse_args(argv)
+    logging.basicConfig(level=logging.INFO, format="%(asctime)s %(levelname)s %(name)s: %(message)s")
+    # Before torch loads: OpenMP spin-waiting makes sampling 5-20x slower under CPU contention (see simdiff-export).
+    os.environ.setdefault("OMP_WAIT_POLICY", "PASSIVE")
+    import torch
+
+    from simdiff.errors import SimDiffError
+    from simdiff.evaluation.protocol import EvalConfig, run_evaluation
+    from simdiff.evaluation.report import write_report
+
+    torch.set_num_threads(args.threads)
+    overrides = {k: v for k, v in (("samples", args.samples), ("replications", args.replications),
+                                   ("projection_mode", args.projection_mode), ("seed", args.seed)) if v is not None}
+    log = logging.getLogger("simdiff.eval")
+    try:
+        config = EvalConfig.quick(**overrides) if args.quick else EvalConfig.full(**overrides)
+        results = run_evaluation(args.model, args.data, config, progress=log.info)
+        out = args.out or ("docs/eval/quick" if args.quick else "docs/eval/full")
+        command = "simdiff-eval " + shlex.join(argv if argv is not None else sys.argv[1:])
+        path = write_report(results, out, command=command.strip())
+    except SimDiffError as exc:
+        print(f"simdiff-eval: {exc}", file=sys.stderr)
+        return 2
+    print(path)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,503 @@
+"""The paper's evaluation at small scale: what is generated, how much, and what is measured.
+
+:func:`run_evaluation` (``simdiff-eval``) measures, on the test split of a HumanML3D-format folder (the built-in
+library by default), with the bundled text-motion evaluator:
+
+- Table 1: ground truth, the backbone (alpha = 0), PhysDiff (the backbone + physics projection at End4/Space1 or
+  [60, 40, 20, 0]) and SimDiff (the model's default alpha, g = -9.81, no wind), each with ``ddpm1000`` and
+  ``ddim50``: R-precision top-3, MM-Dist, FID, Diversity, penetration/floating/sliding (CLoSD) and the share of
+  motions the physics controller tracks under Earth gravity;
+- Table 2: SimDiff (ddim50) over the adapter scales of the paper's ablation;
+- environment response (:mod:`.environment_response`): pelvis apex and flight time against gravity for jump
+  prompts, drift against wind (same seed with and without wind), the unseen low-gravity + diagonal-wind case;
+- inference time per sample at batch 1: backbone, SimDiff and PhysDiff side by side in one run.
+
+Pairing: within a replication every method sees the same captions, crops and initial noise (the seed depends on
+the replication and the chunk only), so differences between rows are the methods', not the draws'. Generation
+runs in chunks of draws of similar length (each chunk at its longest draw, then cropped), which keeps the cost
+near the draws' mean length instead of the 196-frame maximum.
+"""
+from __future__ import annotations
+
+import dataclasses
+import logging
+import platform
+import time
+from pathlib import Path
+from typing import Any, Callable, Sequence
+
+import numpy as np
+import torch
+
+from simdiff.errors import ConfigError, SimDiffError
+from simdiff.evaluation import environment_response as er
+from simdiff.evaluation import text_motion as tm
+from simdiff.evaluation.physics_metrics import physics_metrics
+
+log = logging.getLogger(__name__)
+
+EARTH = -9.81
+#: Table 2's adapter scales (the paper's ablation).
+SWEEP_ALPHAS: tuple[float, ...] = (0.01, 0.05, 0.1, 0.2, 0.3, 0.4, 0.5, 0.6, 0.7, 0.8, 0.9, 1.0)
+#: Gravities of the apex plot: Moon, Mars, Earth, and two stronger ones (m/s^2).
+GRAVITIES: tuple[float, ...] = (-1.62, -3.71, -9.81, -15.0, -20.0)
+#: Wind magnitudes of the drift plot, applied along x and along y in turn (N).
+WINDS: tuple[float, ...] = (-10.0, -5.0, 5.0, 10.0)
+#: The unseen combination: Moon gravity with a 10 N diagonal wind.
+UNSEEN = (-1.62, (7.0711, 7.0711))
+JUMP_PROMPTS: tuple[str, ...] = ("a person jumps in place twice.", "a person jumps forward twice.")
+WIND_PROMPTS: tuple[str, ...] = ("a person jumps in place twice.", "a person walks forward.")
+TIMING_PROMPT = "a person jumps forward."
+
+
+@dataclasses.dataclass(frozen=True)
+class EvalConfig:
+    """Sizes of one evaluation run; :meth:`full` fits in about an hour here, :meth:`quick` is the CI smoke size."""
+
+    samples: int = 64  # text-motion samples per replication for ddim50 rows (a multiple of 32)
+    replications: int = 3
+    samplers: tuple[str, ...] = ("ddpm1000", "ddim50")
+    ddpm_samples: int = 32  # ddpm1000 rows: one replication of this many (1000 network calls each)
+    physdiff_samples: int = 32  # PhysDiff rows: 4 physics projections per sample
+    tracked_samples: int = 16  # per row, projected once under Earth to judge "tracked"
+    projection_mode: str = "fast"  # physics controller mode for PhysDiff and the tracked rate
+    alphas: tuple[float, ...] = SWEEP_ALPHAS
+    sweep_samples: int = 32
+    gravities: tuple[float, ...] = GRAVITIES
+    winds: tuple[float, ...] = WINDS
+    response_seeds: int = 8
+    jump_prompts: tuple[str, ...] = JUMP_PROMPTS
+    wind_prompts: tuple[str, ...] = WIND_PROMPTS
+    response_seconds: float = 4.0
+    timing_repeats: int = 3
+    timing_ddpm_steps: int = 20  # ddpm1000 time = this many real steps, scaled to 1000
+    timing_seconds: float = 6.0
+    guidance: float = 2.5
+    chunk: int = 8
+    seed: int = 0
+    first_sample: bool = True  # time the first sample in a fresh Python process
+    quick: bool = False
+
+    def __post_init__(self) -> None:
+        problems = []
+        for name in ("samples", "replications", "ddpm_samples", "physdiff_samples", "sweep_samples",
+                     "response_seeds", "timing_repeats", "timing_ddpm_steps", "chunk"):
+            value = getattr(self, name)
+            if isinstance(value, bool) or not isinstance(value, int) or value < 1:
+                problems.append(f"{name}: expected an integer >= 1, got {value!r}")
+        if self.tracked_samples < 0:
+            problems.append(f"tracked_samples: expected >= 0, got {self.tracked_samples!r}")
+        if self.samples % tm.R_PRECISION_BATCH:
+            problems.append(f"samples: R-precision needs multiples of {tm.R_PRECISION_BATCH}, got {self.samples}")
+        bad = [s for s in self.samplers if s not in ("ddpm1000", "ddim50")]
+        if bad or not self.samplers:
+            problems.append(f"samplers: expected a subset of ddpm1000, ddim50, got {self.samplers!r}")
+        if problems:
+            raise ConfigError("; ".join(problems))
+
+    @classmethod
+    def full(cls, **overrides: Any) -> "EvalConfig":
+        return cls(**overrides)
+
+    @classmethod
+    def quick(cls, **overrides: Any) -> "EvalConfig":
+        """ddim50 only, one replication of 32, a few alphas, seeds and samples for the physics-heavy rows."""
+        base = dict(samples=32, replications=1, samplers=("ddim50",), ddpm_samples=32, physdiff_samples=4,
+                    tracked_samples=4, alphas=(0.1, 0.5, 1.0), sweep_samples=32, response_seeds=3,
+                    jump_prompts=JUMP_PROMPTS[:1], wind_prompts=WIND_PROMPTS[:1], winds=(-10.0, 10.0),
+                    timing_repeats=1, timing_ddpm_steps=5, quick=True)
+        return cls(**{**base, **overrides})
+
+
+# ------------------------------------------------------------------------------------------- results
+
+@dataclasses.dataclass
+class Row:
+    """One table row: a method, sampler and alpha, with the text-motion and physics metrics of its samples."""
+
+    method: str  # "ground truth", "backbone", "physdiff", "simdiff"
+    sampler: str | None
+    alpha: float | None
+    samples: int
+    replications: int
+    text: dict[str, tm.Estimate] | None  # r_precision_top3, mm_dist, fid, diversity (None: fewer than 32)
+    physics: dict[str, float]  # penetration, floating, sliding (mm), skating_ratio
+    tracked: float | None = None  # share tracked under Earth by the controller
+    tracked_n: int = 0
+    refused: int = 0  # motions the simulator would not take (not a rigid skeleton, teleport, ...)
+    wall_s: float = 0.0
+    note: str = ""
+
+
+@dataclasses.dataclass
+class EvalResults:
+    config: EvalConfig
+    model: dict[str, Any]
+    data: dict[str, Any]
+    table1: list[Row]
+    table2: list[Row]
+    response: dict[str, Any]
+    timing: dict[str, Any]
+    wall_s: dict[str, float]
+    machine: dict[str, Any]
+
+    def to_dict(self) -> dict[str, Any]:
+        return dataclasses.asdict(self)
+
+
+# ------------------------------------------------------------------------------------------- generation
+
+class Generator:
+    """Batched sampling of a loaded model for many prompts of different lengths (the evaluation's workhorse)."""
+
+    def __init__(self, loaded: Any, guidance: float = 2.5, chunk: int = 8) -> None:
+        from simdiff.diffusion import make_sampler
+
+        self.loaded = loaded
+        self.ckpt = loaded.checkpoint
+        self.net = self.ckpt.model
+        self.guidance = guidance
+        self.chunk = chunk
+        self._make_sampler = lambda name: make_sampler(name, self.ckpt.config.schedule)
+        self.mean = np.asarray(self.ckpt.mean, dtype=np.float64)
+        self.std = np.asarray(self.ckpt.std, dtype=np.float64)
+        self.projections = self.skipped_projections = 0  # PhysDiff projections run / refused, running totals
+
+    def phi(self, batch: int, gravity: float, wind: Sequence[float]) -> torch.Tensor | None:
+        if not self.loaded.has_adapters:
+            return None
+        if self.net.adapter_config.sim_encoder == "continuous":
+            return torch.tensor([[gravity, wind[0], wind[1]]], dtype=torch.float32).repeat(batch, 1)
+        return torch.zeros(batch, dtype=torch.long)  # the binary setting's one class
+
+    def denoiser(self, prompts: Sequence[str], alpha: float, gravity: float = EARTH,
+                 wind: Sequence[float] = (0.0, 0.0)):
+        from simdiff.model.simdiff_model import CFGDenoiser
+
+        text = self.loaded.text_encoder.encode(list(prompts))
+        phi = self.phi(len(prompts), gravity, wind) if alpha != 0.0 else None
+        return CFGDenoiser(self.net, text, phi=phi, alpha=alpha, guidance=self.guidance)
+
+    def run_chunk(self, prompts: Sequence[str], lengths: Sequence[int], sampler: str, alpha: float, seed: int,
+                  gravity: float = EARTH, wind: Sequence[float] = (0.0, 0.0), physdiff: str | None = None
+                  ) -> tuple[list[np.ndarray], float, float]:
+        """Raw (length_i, 263) features for each prompt, the wall time and the PhysDiff projection seconds.
+        Projections the simulator refused (a malformed predicted x0) are counted in ``self.skipped_projections``.
+
+        ``physdiff``: a physics projection mode ("fast"/"quality") to sample with PhysDiff's projection at the
+        paper's steps, under the same environment as ``gravity``/``wind``.
+        """
+        from simdiff.diffusion import sample
+        from simdiff.physdiff import physdiff_sample
+        from simdiff.physics import Environment
+
+        frames = max(lengths)
+        shape = (len(prompts), self.net.backbone_config.njoints, self.net.backbone_config.nfeats, frames)
+        chain = self._make_sampler(sampler)
+        generator = torch.Generator().manual_seed(seed)
+        start = time.perf_counter()
+        denoiser = self.denoiser(prompts, alpha, gravity, wind)
+        projection_s = 0.0
+        if physdiff is None:
+            x = sample(denoiser, shape, chain, generator=generator)
+        else:
+            env = Environment(gravity=gravity, wind=tuple(wind))
+            x, hook = physdiff_sample(denoiser, shape, env, self.mean, self.std, chain, generator,
+                                      lengths=list(lengths), mode=physdiff)
+            projection_s = hook.projection_seconds
+            self.projections += len(hook.records)
+            self.skipped_projections += sum(r.success is None for r in hook.records)
+        wall = time.perf_counter() - start
+        feats = x[:, :, 0, :].permute(0, 2, 1).numpy().astype(np.float64) * self.std + self.mean
+        return [feats[i, :n].astype(np.float32) for i, n in enumerate(lengths)], wall, projection_s
+
+    def run_set(self, prompts: Sequence[str], lengths: Sequence[int], sampler: str, alpha: float, seed: int,
+                physdiff: str | None = None) -> tuple[list[np.ndarray], float]:
+        """Like :meth:`run_chunk` for any number of prompts: chunks of similar length, results in input order."""
+        order = np.argsort(np.asarray(lengths), kind="stable")
+        out: list[np.ndarray | None] = [None] * len(prompts)
+        wall = 0.0
+        for c, start in enumerate(range(0, len(order), self.chunk)):
+            idx = order[start: start + self.chunk]
+            feats, w, _ = self.run_chunk([prompts[i] for i in idx], [int(lengths[i]) for i in idx], sampler, alpha,
+                                         seed * 1000 + c, physdiff=physdiff)
+            wall += w
+            for i, f in zip(idx, feats):
+                out[i] = f
+        return out, wall  # type: ignore[return-value]
+
+
+def joints_of(features: Sequence[np.ndarray]) -> list[np.ndarray]:
+    from simdiff.motion import features_to_joints
+
+    return [np.asarray(features_to_joints(f), dtype=np.float32) for f in features]
+
+
+# ------------------------------------------------------------------------------------------- metrics
+
+def text_metrics(evaluator: Any, draws: Sequence[Any], features: Sequence[np.ndarray],
+                 rng: np.random.Generator, real: Sequence[np.ndarray] | None = None) -> dict[str, float]:
+    """R-precision top-3, MM-Dist, FID (against ``real``, default the draws' own motions) and Diversity."""
+    text = evaluator.text_embeddings([d.caption.tokens for d in draws])
+    gen = evaluator.motion_embeddings(list(features))
+    ref = evaluator.motion_embeddings(list(real) if real is not None else [d.motion for d in draws])
+    match = tm.matching_scores(text, gen)
+    return {"r_precision_top3": match.r_precision[2], "mm_dist": match.mm_dist, "fid": tm.fid(ref, gen),
+            "diversity": tm.diversity(gen, times=min(tm.DIVERSITY_TIMES, len(gen)), rng=rng)}
+
+
+def tracked_rate(joints: Sequence[np.ndarray], mode: str, seed: int = 0) -> tuple[float | None, int, int]:
+    """(share tracked under Earth, motions tried, motions the simulator refused as malformed)."""
+    from simdiff.physics import Environment, project
+
+    if not joints:
+        return None, 0, 0
+    tracked = refused = 0
+    for j in joints:
+        try:
+            tracked += bool(project(j, Environment(), mode=mode, seed=seed).tracked)
+        except SimDiffError as exc:  # e.g. not a rigid skeleton: the controller cannot even start
+            refused += 1
+            log.info("tracked rate: motion refused by the simulator: %s", exc)
+    return tracked / len(joints), len(joints), refused
+
+
+def pooled_physics(joints: Sequence[np.ndarray]) -> dict[str, float]:
+    m = physics_metrics(list(joints))
+    return {k: m[k] for k in ("penetration", "floating", "sliding", "skating_ratio")}
+
+
+# ------------------------------------------------------------------------------------------- the run
+
+def _summaries(per_rep: list[dict[str, float]]) -> dict[str, tm.Estimate] | None:
+    if not per_rep:
+        return None
+    return {k: tm.summarize([r[k] for r in per_rep]) for k in per_rep[0]}
+
+
+class _Run:
+    def __init__(self, loaded: Any, data: Path, config: EvalConfig, evaluator: Any,
+                 progress: Callable[[str], Any] | None) -> None:
+        from simdiff.evaluation.t2m_dataset import CaptionedMotions
+
+        self.cfg = config
+        self.loaded = loaded
+        self.gen = Generator(loaded, config.guidance, config.chunk)
+        self.ev = evaluator
+        self.test = CaptionedMotions(data, "test")
+        self.progress = progress or (lambda msg: None)
+        self.simdiff_alpha = loaded.default_alpha if loaded.has_adapters else None
+        n_max = max(config.samples, config.ddpm_samples, config.physdiff_samples, config.sweep_samples)
+        self.draws = [self._draws(r, n_max if r == 0 else config.samples) for r in range(config.replications)]
+
+    def _draws(self, rep: int, n: int) -> list[Any]:
+        rng = np.random.default_rng([self.cfg.seed, rep])
+        order = np.concatenate([rng.permutation(len(self.test)) for _ in range(-(-n // len(self.test)))])[:n]
+        return self.test.draws(rng, order)
+
+    def _row(self, method: str, sampler: str | None, alpha: float | None, n: int, reps: int,
+             physdiff: bool = False, track: bool = True) -> Row:
+        self.progress(f"table: {method} {sampler or ''} alpha={alpha}")
+        per_rep, all_joints, wall = [], [], 0.0
+        projections, skipped = self.gen.projections, self.gen.skipped_projections
+        for r in range(reps):
+            draws = self.draws[r][:n]
+            rng = np.random.default_rng([self.cfg.seed, r, 7])
+            real = None
+            if method == "ground truth":
+                feats = [d.motion for d in draws]
+                real = [d.motion for d in self._draws(1000 + r, n)]  # an independent draw of the same split
+            else:
+                feats, w = self.gen.run_set([d.caption.text for d in draws], [d.length for d in draws], sampler,
+                                            alpha, seed=self.cfg.seed * 100 + r,
+                                            physdiff=self.cfg.projection_mode if physdiff else None)
+                wall += w
+            if n >= tm.R_PRECISION_BATCH:
+                per_rep.append(text_metrics(self.ev, draws, feats, rng, real))
+            all_joints.append(joints_of(feats))
+        tried = all_joints[0][: self.cfg.tracked_samples] if track else []
+        rate, tried_n, refused = tracked_rate(tried, self.cfg.projection_mode)
+        notes = [] if n >= tm.R_PRECISION_BATCH else [f"text metrics need {tm.R_PRECISION_BATCH} samples, got {n}"]
+        if physdiff:
+            notes.append(f"{self.gen.skipped_projections - skipped} of {self.gen.projections - projections} "
+                         "projections refused by the simulator (the model's x0 kept there)")
+        note = "; ".join(notes)
+        return Row(method, sampler, alpha, n, reps, _summaries(per_rep),
+                   pooled_physics([j for rep in all_joints for j in rep]), rate, tried_n, refused,
+                   round(wall, 2), note)
+
+    def table1(self) -> list[Row]:
+        cfg = self.cfg
+        rows = [self._row("ground truth", None, None, cfg.samples, cfg.replications)]
+        for sampler in cfg.samplers:
+            n, reps = (cfg.samples, cfg.replications) if sampler == "ddim50" else (cfg.ddpm_samples, 1)
+            rows.append(self._row("backbone", sampler, 0.0, n, reps))
+            rows.append(self._row("physdiff", sampler, 0.0, cfg.physdiff_samples, 1, physdiff=True))
+            if self.simdiff_alpha is not None:
+                rows.append(self._row("simdiff", sampler, self.simdiff_alpha, n, reps))
+        return rows
+
+    def table2(self) -> list[Row]:
+        if self.simdiff_alpha is None:
+            return []
+        rows = [self._row("backbone", "ddim50", 0.0, self.cfg.sweep_samples, 1, track=False)]
+        for a in self.cfg.alphas:
+            rows.append(self._row("simdiff", "ddim50", a, self.cfg.sweep_samples, 1, track=False))
+        return rows
+
+    # ---------------------------------------------------------------------------------- environment response
+    def _batch(self, prompt: str, gravity: float, wind: Sequence[float], seconds: float) -> list[np.ndarray]:
+        """One sample per response seed; the same noise for every (gravity, wind) of the same prompt."""
+        frames = round(seconds * 20)
+        n = self.cfg.response_seeds
+        feats, _, _ = self.gen.run_chunk([prompt] * n, [frames] * n, "ddim50", self.simdiff_alpha or 0.0,
+                                         self.cfg.seed + 17, gravity, wind)
+        return joints_of(feats)
+
+    def response(self) -> dict[str, Any]:
+        if self.simdiff_alpha is None:
+            return {"skipped": "the model has no adapters: gravity and wind are not inputs"}
+        cfg = self.cfg
+        out: dict[str, Any] = {"alpha": self.simdiff_alpha, "seeds": cfg.response_seeds, "gravity": {}, "wind": {},
+                               "unseen": {}}
+        for prompt in cfg.jump_prompts:
+            self.progress(f"response: gravity, {prompt!r}")
+            apex, flight = [], []
+            for g in cfg.gravities:
+                joints = self._batch(prompt, g, (0.0, 0.0), cfg.response_seconds)
+                apex.append([er.pelvis_apex(j) for j in joints])
+                flight.append([er.flight_time(j) for j in joints])
+            apex_arr = np.asarray(apex)  # (gravities, seeds)
+            abs_g = np.abs(cfg.gravities)
+            rhos = [er.spearman_rho(abs_g, apex_arr[:, s]) for s in range(apex_arr.shape[1])]
+            out["gravity"][prompt] = {"gravities": list(cfg.gravities), "apex": apex, "flight": flight,
+                                      "rho_per_seed": rhos,
+                                      "rho_of_mean": er.spearman_rho(abs_g, apex_arr.mean(axis=1))}
+        for prompt in cfg.wind_prompts:
+            self.progress(f"response: wind, {prompt!r}")
+            calm = self._batch(prompt, EARTH, (0.0, 0.0), cfg.response_seconds)
+            per_axis = {}
+            for axis in ("x", "y"):
+                drifts = []
+                for w in cfg.winds:
+                    wind = (w, 0.0) if axis == "x" else (0.0, w)
+                    joints = self._batch(prompt, EARTH, wind, cfg.response_seconds)
+                    # projected on +axis (not on the wind's own direction) so the plot shows the sign
+                    drifts.append([er.wind_drift(j, c, (1.0, 0.0) if axis == "x" else (0.0, 1.0))
+                                   for j, c in zip(joints, calm)])
+                per_axis[axis] = {"winds": list(cfg.winds), "drift": drifts}
+            strongest = max(abs(w) for w in cfg.winds)
+            along = [d * np.sign(w) for axis in per_axis.values() for w, ds in zip(axis["winds"], axis["drift"])
+                     if abs(w) == strongest for d in ds]
+            out["wind"][prompt] = {**per_axis, "strongest": strongest, "sign_agreement": er.sign_agreement(along),
+                                   "samples_at_strongest": len(along)}
+        g, wind = UNSEEN
+        for prompt in cfg.jump_prompts[:1]:
+            self.progress(f"response: unseen combination, {prompt!r}")
+            earth = self._batch(prompt, EARTH, (0.0, 0.0), cfg.response_seconds)
+            combo = self._batch(prompt, g, wind, cfg.response_seconds)
+            moon = self._batch(prompt, g, (0.0, 0.0), cfg.response_seconds)
+            apex_gain = [er.pelvis_apex(c) - er.pelvis_apex(e) for c, e in zip(combo, earth)]
+            drift = [er.wind_drift(c, m, wind) for c, m in zip(combo, moon)]
+            out["unseen"] = {"prompt": prompt, "gravity": g, "wind": list(wind), "apex_gain": apex_gain,
+                             "drift_along_wind": drift,
+                             "both_effects": float(np.mean([a > 0 and d > 0 for a, d in zip(apex_gain, drift)])),
+                             "trajectories": {"earth": [j[:, 0].tolist() for j in earth[:3]],
+                                              "combo": [j[:, 0].tolist() for j in combo[:3]]}}
+        return out
+
+    # ---------------------------------------------------------------------------------- timing
+    def timing(self) -> dict[str, Any]:
+        """Seconds per sample at batch 1, every method in each repeat (order rotated), medians over repeats."""
+        cfg = self.cfg
+        frames = round(cfg.timing_seconds * 20)
+        k = cfg.timing_ddpm_steps
+        alpha = self.simdiff_alpha
+        runs: dict[str, list[float]] = {}
+        projections: list[float] = []
+        skipped = self.gen.skipped_projections
+        methods: list[tuple[str, str, float | None, bool]] = [("backbone", "ddim50", 0.0, False),
+                                                              ("physdiff", "ddim50", 0.0, True),
+                                                              ("backbone", f"ddpm:{k}", 0.0, False)]
+        if alpha is not None:
+            methods += [("simdiff", "ddim50", alpha, False), ("simdiff", f"ddpm:{k}", alpha, False)]
+        for rep in range(cfg.timing_repeats):
+            self.progress(f"timing: repeat {rep + 1}/{cfg.timing_repeats}")
+            for m in methods[rep % len(methods):] + methods[: rep % len(methods)]:
+                name, sampler, a, phys = m
+                _, wall, proj = self.gen.run_chunk([TIMING_PROMPT], [frames], sampler, a, cfg.seed + rep,
+                                                   physdiff=cfg.projection_mode if phys else None)
+                runs.setdefault(f"{name} {sampler}", []).append(wall)
+                if phys:
+                    projections.append(proj)
+        med = {key: float(np.median(v)) for key, v in runs.items()}
+        proj = float(np.median(projections))
+        per_sample = {"ddim50": {"backbone": med["backbone ddim50"], "physdiff": med["physdiff ddim50"]},
+                      "ddpm1000": {"backbone": med[f"backbone ddpm:{k}"] * 1000 / k}}
+        # PhysDiff at ddpm1000 = the backbone's 1000 steps + its 4 projections (measured in the ddim50 runs).
+        per_sample["ddpm1000"]["physdiff"] = per_sample["ddpm1000"]["backbone"] + proj
+        if alpha is not None:
+            per_sample["ddim50"]["simdiff"] = med["simdiff ddim50"]
+            per_sample["ddpm1000"]["simdiff"] = med[f"simdiff ddpm:{k}"] * 1000 / k
+        ratios = {}
+        for sampler, t in per_sample.items():
+            ratios[sampler] = {"physdiff/backbone": t["physdiff"] / t["backbone"]}
+            if "simdiff" in t:
+                ratios[sampler]["physdiff/simdiff"] = t["physdiff"] / t["simdiff"]
+                ratios[sampler]["simdiff/backbone"] = t["simdiff"] / t["backbone"]
+        return {"frames": frames, "prompt": TIMING_PROMPT, "repeats": cfg.timing_repeats, "ddpm_steps_timed": k,
+                "projection_mode": cfg.projection_mode, "projection_s_per_sample": proj,
+                "projections_refused": self.gen.skipped_projections - skipped, "raw_s": runs,
+                "per_sample_s": per_sample, "ratios": ratios, "torch_threads": torch.get_num_threads()}
+
+
+def first_sample_seconds(model: Any) -> float:
+    """Wall seconds of a fresh Python process that imports simdiff and makes one 6 s ddim50 sample."""
+    import subprocess
+    import sys
+
+    code = ("import sys, simdiff; simdiff.generate('a person jumps forward.', seconds=6.0, "
+            "model=None if sys.argv[1] == '' else sys.argv[1])")
+    start = time.perf_counter()
+    subprocess.run([sys.executable, "-c", code, "" if model is None else str(model)], check=True,
+                   stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    return time.perf_counter() - start
+
+
+def run_evaluation(model: Any = None, data: str | Path = "datasets/library", config: EvalConfig | None = None,
+                   evaluator: Any = None, progress: Callable[[str], Any] | None = None) -> EvalResults:
+    """Run every measurement of the report for ``model`` (name, path or LoadedModel; None = bundled default)."""
+    from simdiff.generation import LoadedModel, load_model
+
+    config = config or EvalConfig.full()
+    if evaluator is None:
+        from simdiff.evaluation.evaluator import load_evaluator
+
+        evaluator = load_evaluator()
+    loaded = model if isinstance(model, LoadedModel) else load_model(model)
+    run = _Run(loaded, Path(data), config, evaluator, progress)
+    walls: dict[str, float] = {}
+
+    def timed(name: str, fn: Callable[[], Any]) -> Any:
+        start = time.perf_counter()
+        value = fn()
+        walls[name] = round(time.perf_counter() - start, 1)
+        log.info("%s done in %.1f s", name, walls[name])
+        return value
+
+    table1 = timed("table1", run.table1)
+    table2 = timed("table2", run.table2)
+    response = timed("response", run.response)
+    timing = timed("timing", run.timing)
+    if config.first_sample and not isinstance(model, LoadedModel):
+        timing["first_sample_s"] = timed("first sample", lambda: first_sample_seconds(model))
+    ckpt = loaded.checkpoint
+    model_info = {"name": loaded.name, "kind": ckpt.kind, "has_adapters": loaded.has_adapters,
+                  "default_alpha": loaded.default_alpha, "provisional": loaded.provisional,
+                  "backbone": ckpt.config.backbone.to_dict(),
+                  "adapters": ckpt.config.adapters.to_dict() if ckpt.config.adapters else None,
+                  "meta": ckpt.meta}
+    data_info = {"root": str(data), "split": "test", "entries": len(run.test)}
+    machine = {"platform": platform.platform(), "python": platform.python_version(), "torch": torch.__version__,
+               "threads": torch.get_num_threads(), "gpu": torch.cuda.is_available()}
+    return EvalResults(config, model_info, data_info, table1, table2, response, timing, walls, machine)

@@ -1,0 +1,164 @@
+"""The quick evaluation protocol end to end on a tiny model and the tiny captioned library: the report, its
+tables and plots, finite numbers; the generator's pairing and ordering; the CLI's refusals."""
+from __future__ import annotations
+
+import json
+import math
+from pathlib import Path
+
+import numpy as np
+import pytest
+import torch
+from PIL import Image
+
+from simdiff.errors import ConfigError
+from simdiff.evaluation.protocol import EvalConfig, Generator, run_evaluation
+from simdiff.evaluation.report import REPORT_FILE, RESULTS_FILE, write_report
+
+ALPHAS = (0.1, 1.0)
+
+
+@pytest.fixture(scope="module", autouse=True)
+def one_thread():
+    """One torch thread: the tiny model's steps are overhead-bound, and the machine is shared."""
+    before = torch.get_num_threads()
+    torch.set_num_threads(1)
+    yield
+    torch.set_num_threads(before)
+
+
+@pytest.fixture(scope="module")
+def tiny_model(tiny_library, tmp_path_factory):
+    """A 1-layer SimDiff with non-zero adapters (so alpha and phi change the output), the library's stats."""
+    from simdiff.generation import load_model
+    from simdiff.model import AdapterConfig, BackboneConfig, SimDiffModel, save_checkpoint
+
+    cfg = BackboneConfig(latent_dim=32, ff_size=64, num_layers=1, num_heads=2, text_encoder="all-minilm-l6-v2",
+                         text_dim=384, pos_embed_max_len=1001)
+    torch.manual_seed(0)
+    model = SimDiffModel(cfg, AdapterConfig(sim_encoder="continuous", default_alpha=0.1)).eval()
+    gen = torch.Generator().manual_seed(1)
+    with torch.no_grad():
+        for layer in model.adapters.layers:
+            for adapter in layer.values():
+                adapter.up.weight.copy_(torch.randn(adapter.up.weight.shape, generator=gen) * 0.2)
+    stats = (np.load(tiny_library / "Mean.npy"), np.load(tiny_library / "Std.npy"))
+    path = save_checkpoint(tmp_path_factory.mktemp("model") / "tiny" / "model.pt", model, stats=stats,
+                           meta={"note": "untrained tiny model for the report test"})
+    return load_model(path)
+
+
+@pytest.fixture(scope="module")
+def report(tiny_model, tiny_library, tmp_path_factory):
+    config = EvalConfig.quick(physdiff_samples=1, tracked_samples=1, alphas=ALPHAS, response_seeds=2,
+                              chunk=32, first_sample=False)
+    results = run_evaluation(tiny_model, tiny_library, config)
+    out = tmp_path_factory.mktemp("report")
+    return results, write_report(results, out, command="simdiff-eval --quick (test)")
+
+
+def _finite(x) -> bool:
+    return x is not None and math.isfinite(x)
+
+
+def test_report_has_every_section_and_plot(report):
+    results, path = report
+    assert path.name == REPORT_FILE and path.is_file()
+    text = path.read_text()
+    for heading in ("## Targets", "## Table 1 analogue", "## Table 2 analogue: adapter scale",
+                    "## Environment response", "## Inference time per sample (batch 1)"):
+        assert heading in text
+    pngs = sorted(p.name for p in path.parent.glob("*.png"))
+    assert pngs == ["alpha_sweep.png", "apex_vs_gravity.png", "drift_vs_wind.png", "inference_time.png",
+                    "unseen_combination.png"]
+    for name in pngs:
+        assert f"]({name})" in text  # linked from the page
+        with Image.open(path.parent / name) as img:
+            assert img.format == "PNG" and img.size[0] >= 500
+    data = json.loads((path.parent / RESULTS_FILE).read_text())
+    assert [r["method"] for r in data["table1"]] == ["ground truth", "backbone", "physdiff", "simdiff"]
+
+
+def test_table1_rows_carry_finite_numbers_and_the_papers_rows(report):
+    results, path = report
+    rows = {(r.method, r.sampler): r for r in results.table1}
+    assert set(rows) == {("ground truth", None), ("backbone", "ddim50"), ("physdiff", "ddim50"),
+                         ("simdiff", "ddim50")}
+    for key, row in rows.items():
+        assert all(_finite(v) for v in row.physics.values()), key
+        assert row.tracked is not None and row.tracked_n == 1
+        if key[0] == "physdiff":  # one sample: no R-precision batch of 32, said so in the row
+            assert row.text is None and "need 32" in row.note
+        else:
+            assert set(row.text) == {"r_precision_top3", "mm_dist", "fid", "diversity"}
+            assert all(_finite(e.mean) for e in row.text.values()), key
+            assert 0.0 <= row.text["r_precision_top3"].mean <= 1.0
+    assert rows[("simdiff", "ddim50")].alpha == pytest.approx(0.1)  # the checkpoint's default alpha
+    table = path.read_text().split("## Table 1 analogue")[1].split("## Table 2")[0]
+    ours = [line for line in table.splitlines() if line.startswith("| ") and not line.startswith("| *")]
+    quoted = [line for line in table.splitlines() if line.startswith("| *paper")]
+    assert [line.split(" | ")[0] for line in ours[1:]] == ["| Ground truth", "| Backbone (alpha 0)", "| PhysDiff",
+                                                           "| SimDiff"]
+    assert len(quoted) == 4 and "*0.7386*" in table  # SimDiff w/ DDIM, the paper's R-precision top-3
+
+
+def test_table2_sweeps_alpha_with_the_backbone_first(report):
+    results, path = report
+    assert [r.alpha for r in results.table2] == [0.0, *ALPHAS]
+    assert all(_finite(r.text["fid"].mean) and _finite(r.physics["sliding"]) for r in results.table2)
+    # alpha 0 is the backbone: the same samples as Table 1's backbone row (same draws, same noise)
+    assert results.table2[0].physics == pytest.approx(results.table1[1].physics)
+    assert "*paper alpha 0.1*" in path.read_text()
+
+
+def test_environment_response_and_timing_are_complete_and_finite(report):
+    results, _ = report
+    resp = results.response
+    [grav] = resp["gravity"].values()
+    assert np.asarray(grav["apex"]).shape == (5, 2)  # gravities x seeds
+    assert np.isfinite(grav["apex"]).all() and np.isfinite(grav["flight"]).all()
+    [wind] = resp["wind"].values()
+    assert np.asarray(wind["x"]["drift"]).shape == (2, 2) and wind["samples_at_strongest"] == 8
+    assert 0.0 <= wind["sign_agreement"] <= 1.0
+    assert len(resp["unseen"]["apex_gain"]) == 2
+    timing = results.timing
+    for sampler in ("ddim50", "ddpm1000"):
+        t = timing["per_sample_s"][sampler]
+        assert all(_finite(t[m]) and t[m] > 0 for m in ("backbone", "simdiff", "physdiff"))
+        assert _finite(timing["ratios"][sampler]["physdiff/simdiff"])
+    # 1000 steps extrapolated from 5 cost far more than 50 DDIM steps
+    assert timing["per_sample_s"]["ddpm1000"]["backbone"] > 5 * timing["per_sample_s"]["ddim50"]["backbone"]
+
+
+def test_generator_pairs_noise_and_keeps_input_order(tiny_model):
+    gen = Generator(tiny_model, chunk=2)
+    prompts = ["a person walks forward.", "a person jumps up high.", "a person squats twice."]
+    lengths = [48, 20, 36]
+    a, _ = gen.run_set(prompts, lengths, "ddim:5", 0.0, seed=3)
+    b, _ = gen.run_set(prompts, lengths, "ddim:5", 0.0, seed=3)
+    c, _ = gen.run_set(prompts, lengths, "ddim:5", 1.0, seed=3)
+    assert [f.shape for f in a] == [(48, 263), (20, 263), (36, 263)]
+    for x, y, z in zip(a, b, c):
+        np.testing.assert_array_equal(x, y)  # same seed, same samples
+        assert not np.allclose(x, z)  # alpha 1 with non-zero adapters changes them
+    # alpha 0 with a physics condition is the backbone alone: gravity cannot matter
+    d, _, _ = gen.run_chunk(prompts[:1], [20], "ddim:5", 0.0, seed=1, gravity=-1.62)
+    e, _, _ = gen.run_chunk(prompts[:1], [20], "ddim:5", 0.0, seed=1, gravity=-20.0)
+    np.testing.assert_array_equal(d[0], e[0])
+
+
+def test_config_refuses_bad_sizes():
+    with pytest.raises(ConfigError, match="multiples of 32"):
+        EvalConfig(samples=40)
+    with pytest.raises(ConfigError, match="samplers"):
+        EvalConfig(samplers=("ddim25",))
+
+
+def test_cli_help_and_usage_errors(capsys):
+    from simdiff.cli.eval import main
+
+    with pytest.raises(SystemExit) as exc:
+        main(["--help"])
+    assert exc.value.code == 0 and "simdiff-eval --quick" in capsys.readouterr().out
+    assert main(["--quick", "--samples", "40", "--out", "unused"]) == 2
+    assert "multiples of 32" in capsys.readouterr().err
