@@ -9,7 +9,8 @@ the floor minus the first frame's) for g_z in {-1.62, -3.71, -9.81, -15, -20}; p
 relative to the same seed without wind, along the wind's axis, for w_x in {-10, -5, 5, 10} N and w_y = +-10 N.
 
 Options: ``--seeds 0,1,2``, ``--modes quality,fast``, ``--clips a,b`` (names without _joints22.npy),
-``--skip-env`` (part 1 only), ``--env-only``, ``--env-mode quality|fast``, ``--filmstrips DIR`` (a PNG per clip).
+``--skip-env`` (part 1 only), ``--env-only``, ``--env-mode quality|fast``, ``--filmstrips DIR`` (a PNG per clip,
+default bench/figures/physics/, linked from the section), ``--no-filmstrips``.
 """
 from __future__ import annotations
 
@@ -25,6 +26,14 @@ from simdiff.physics.wind import canonical_axes
 
 SHARED = Path(__file__).resolve().parents[1].parent / "shared" / "mocap" / "joints22"
 ENV_CLIPS = ("cmu_131_03", "deepmimic_jump")
+FIGURES = Path(__file__).resolve().parent / "figures" / "physics"
+
+
+def _relative(path: Path) -> str:
+    try:
+        return str(path.resolve().relative_to(Path(__file__).resolve().parent))
+    except ValueError:
+        return str(path)
 GRAVITIES = (-1.62, -3.71, -9.81, -15.0, -20.0)
 WINDS = ((-10.0, 0.0), (-5.0, 0.0), (5.0, 0.0), (10.0, 0.0), (0.0, -10.0), (0.0, 10.0))
 
@@ -142,14 +151,20 @@ def run(argv: list[str]) -> str:
     p.add_argument("--skip-env", action="store_true")
     p.add_argument("--env-only", action="store_true")
     p.add_argument("--env-mode", default="quality", choices=("quality", "fast"))
-    p.add_argument("--filmstrips", type=Path)
+    p.add_argument("--filmstrips", type=Path, default=FIGURES, help=f"PNG folder (default {FIGURES.name}/)")
+    p.add_argument("--no-filmstrips", action="store_true")
     args = p.parse_args(argv)
     seeds = [int(s) for s in args.seeds.split(",")]
     clips = _clips([c for c in args.clips.split(",") if c] or None)
     start = time.perf_counter()
     lines: list[str] = []
     if not args.env_only:
-        lines += _tracking(clips, seeds, args.modes.split(","), args.filmstrips)
+        strips = None if args.no_filmstrips else args.filmstrips
+        lines += _tracking(clips, seeds, args.modes.split(","), strips)
+        if strips is not None:
+            first = args.modes.split(",")[0]
+            links = [f"[{n}]({_relative(strips / f'{n}_{first}.png')})" for n in clips]
+            lines += ["", "Filmstrips (reference grey, simulation blue, first seed): " + ", ".join(links)]
     if not args.skip_env:
         lines += [""] + _environment(clips, seeds, args.env_mode)
     lines += ["", f"Wall time {time.perf_counter() - start:.0f} s; load average after {os.getloadavg()[0]:.1f}."]

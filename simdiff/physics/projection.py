@@ -195,7 +195,8 @@ def project(joints: Any, env: Environment | None = None, mode: str = "quality", 
             window: float | None = None, overlap: float = 0.5) -> Projection:
     """Simulate ``joints`` (T, 22, 3), 20 fps, Y up, under ``env`` and return the physically plausible rollout.
 
-    ``mode``: "quality" (MPC, 64 samples) or "fast" (24 samples, shorter horizon); ``config`` overrides it.
+    ``mode``: "quality" (24 samples replanned at 30 Hz) or "fast" (16 samples); ``config``
+    overrides it.
     ``window`` (seconds, dataset use only): simulate overlapping windows of that length, each started from the
     reference state at its start, cross-faded over ``overlap`` seconds. Each window is physical, the seams are not
     (the body is put back on the reference); use it to keep long clips for training data, never for verification.
