@@ -9,7 +9,7 @@ the floor minus the first frame's) for g_z in {-1.62, -3.71, -9.81, -15, -20}; p
 relative to the same seed without wind, along the wind's axis, for w_x in {-10, -5, 5, 10} N and w_y = +-10 N.
 
 Options: ``--seeds 0,1,2``, ``--modes quality,fast``, ``--clips a,b`` (names without _joints22.npy),
-``--skip-env`` (part 1 only), ``--env-only``, ``--env-mode quality|fast``, ``--filmstrips DIR`` (a PNG per clip,
+``--library N`` (also the first N built-in library clips), ``--skip-env`` (part 1 only), ``--env-only``, ``--env-mode quality|fast``, ``--filmstrips DIR`` (a PNG per clip,
 default bench/figures/physics/, linked from the section), ``--no-filmstrips``.
 """
 from __future__ import annotations
@@ -21,6 +21,7 @@ from pathlib import Path
 
 import numpy as np
 
+from simdiff.errors import SimDiffError
 from simdiff.physics import Environment, project
 from simdiff.physics.wind import canonical_axes
 
@@ -46,6 +47,16 @@ def _clips(names: list[str] | None) -> dict[str, np.ndarray]:
     return {k: v for k, v in clips.items() if not names or k in names}
 
 
+def _library(count: int) -> dict[str, np.ndarray]:
+    """The first ``count`` clips of the built-in motion library (seed 0), named lib_<index>_<family>."""
+    if count <= 0:
+        return {}
+    from simdiff.data.library import generate_clip
+
+    clips = [generate_clip(i, seed=0) for i in range(count)]
+    return {f"lib_{c.clip_id}_{c.family}": c.joints for c in clips}
+
+
 def _metrics(motions: list[np.ndarray]) -> dict[str, float]:
     from simdiff.evaluation import physics_metrics
 
@@ -65,7 +76,11 @@ def _tracking(clips: dict[str, np.ndarray], seeds: list[int], modes: list[str], 
     references: list[np.ndarray] = []
     for name, joints in clips.items():
         for mode in modes:
-            runs = [project(joints, Environment(), mode=mode, seed=s) for s in seeds]
+            try:
+                runs = [project(joints, Environment(), mode=mode, seed=s) for s in seeds]
+            except SimDiffError as exc:  # a library clip with a deliberate capture flaw may be refused
+                lines.append(f"| {name} | {(len(joints) - 1) / 20:.1f} | {mode} | refused: {exc} | | | | |")
+                continue
             speed[mode] += [r.realtime_factor for r in runs]
             tracked_rate[mode] += [r.tracked for r in runs]
             if mode == modes[0]:
@@ -148,6 +163,7 @@ def run(argv: list[str]) -> str:
     p.add_argument("--seeds", default="0,1,2")
     p.add_argument("--modes", default="quality,fast")
     p.add_argument("--clips", default="")
+    p.add_argument("--library", type=int, default=0, help="also track this many built-in library clips")
     p.add_argument("--skip-env", action="store_true")
     p.add_argument("--env-only", action="store_true")
     p.add_argument("--env-mode", default="quality", choices=("quality", "fast"))
@@ -155,7 +171,7 @@ def run(argv: list[str]) -> str:
     p.add_argument("--no-filmstrips", action="store_true")
     args = p.parse_args(argv)
     seeds = [int(s) for s in args.seeds.split(",")]
-    clips = _clips([c for c in args.clips.split(",") if c] or None)
+    clips = {**_clips([c for c in args.clips.split(",") if c] or None), **_library(args.library)}
     start = time.perf_counter()
     lines: list[str] = []
     if not args.env_only:

@@ -183,10 +183,10 @@ def _track_windows(humanoid, ref, env, wind, cfg, seed: int, spans: list[tuple[i
         joints[a:b] += part.joints * ramp[:, None, None]
         weight[a:b] += ramp
     joints /= weight[:, None, None]
-    diverged = [p for p in parts if p.diverged]
+    diverged = [spans[i][0] / FPS + p.diverged_at for i, p in enumerate(parts) if p.diverged]
     return dataclasses.replace(
         parts[0], joints=joints, pelvis_height=joints[:, 0, 2].copy(), diverged=bool(diverged),
-        diverged_at=diverged[0].diverged_at if diverged else None,
+        diverged_at=diverged[0] if diverged else None,
         assist_impulse=sum(p.assist_impulse for p in parts), replans=sum(p.replans for p in parts))
 
 
@@ -209,6 +209,9 @@ def project(joints: Any, env: Environment | None = None, mode: str = "quality", 
     if config is None and mode not in MODES:
         raise ConfigError(f"mode: expected one of {sorted(MODES)}, got {mode!r}")
     cfg = config or MODES[mode]
+    if window is not None and not (window > 0 and 0 <= overlap < window / 2):
+        raise ConfigError(f"window/overlap: expected window > 0 and 0 <= overlap < window / 2 seconds, got "
+                          f"window={window!r}, overlap={overlap!r}")
     arr = check_motion(getattr(joints, "joints", joints), fps)
     first, stop = valid_span(arr, fps)
     clip = arr[first:stop]
