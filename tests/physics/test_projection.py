@@ -113,3 +113,15 @@ def test_windowed_projection_restarts_each_window_from_the_reference(hop):
     assert np.isfinite(result.joints).all()
     # The second window starts from the reference state, so its first frame is close to the input's.
     assert np.linalg.norm(result.joints[0] - clip[0], axis=-1).mean() < 0.02
+
+
+def test_assist_force_is_off_by_default_and_its_impulse_is_reported(hop):
+    import dataclasses
+
+    clip = hop[:12]
+    strict = project(clip, config=TINY)
+    assisted = project(clip, config=dataclasses.replace(TINY, assist=0.3))
+    assert strict.assist_impulse == 0.0
+    weight = assisted.mass_kg * 9.81
+    duration = (len(clip) - 1) / 20
+    assert 0.0 < assisted.assist_impulse <= 0.3 * weight * duration + 1e-6  # capped at 30% of body weight
