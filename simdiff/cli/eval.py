@@ -29,6 +29,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--samples", type=int, help="text-motion samples per replication (a multiple of 32)")
     p.add_argument("--replications", type=int, help="replications of the ddim50 rows")
     p.add_argument("--projection-mode", choices=("fast", "quality"), help="physics controller mode (default fast)")
+    p.add_argument("--alphas", help="comma-separated adapter scales for Table 2 (default: the paper's 0.01..1.0; "
+                                    "--quick: 0.1,0.5,1)")
+    p.add_argument("--split", default="test", help="dataset split to evaluate on (val: to choose alpha)")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--threads", type=int, default=1, help="torch CPU threads (1: steadiest on a shared machine)")
     return p
@@ -47,8 +50,15 @@ def main(argv: list[str] | None = None) -> int:
 
     torch.set_num_threads(args.threads)
     overrides = {k: v for k, v in (("samples", args.samples), ("replications", args.replications),
-                                   ("projection_mode", args.projection_mode), ("seed", args.seed)) if v is not None}
+                                   ("projection_mode", args.projection_mode), ("seed", args.seed),
+                                   ("split", args.split)) if v is not None}
     log = logging.getLogger("simdiff.eval")
+    if args.alphas:
+        try:
+            overrides["alphas"] = tuple(float(a) for a in args.alphas.split(","))
+        except ValueError:
+            print(f"simdiff-eval: --alphas: expected comma-separated numbers, got {args.alphas!r}", file=sys.stderr)
+            return 2
     try:
         config = EvalConfig.quick(**overrides) if args.quick else EvalConfig.full(**overrides)
         results = run_evaluation(args.model, args.data, config, progress=log.info)

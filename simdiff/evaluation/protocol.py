@@ -75,6 +75,7 @@ class EvalConfig:
     guidance: float = 2.5
     chunk: int = 8
     seed: int = 0
+    split: str = "test"  # "val" to choose a default alpha without touching the test split
     first_sample: bool = True  # time the first sample in a fresh Python process
     quick: bool = False
 
@@ -284,7 +285,7 @@ class _Run:
         self.loaded = loaded
         self.gen = Generator(loaded, config.guidance, config.chunk)
         self.ev = evaluator
-        self.test = CaptionedMotions(data, "test")
+        self.test = CaptionedMotions(data, config.split)
         self.progress = progress or (lambda msg: None)
         self.simdiff_alpha = loaded.default_alpha if loaded.has_adapters else None
         n_max = max(config.samples, config.ddpm_samples, config.physdiff_samples, config.sweep_samples)
@@ -497,7 +498,7 @@ def run_evaluation(model: Any = None, data: str | Path = "datasets/library", con
                   "backbone": ckpt.config.backbone.to_dict(),
                   "adapters": ckpt.config.adapters.to_dict() if ckpt.config.adapters else None,
                   "meta": ckpt.meta}
-    data_info = {"root": str(data), "split": "test", "entries": len(run.test)}
+    data_info = {"root": str(data), "split": config.split, "entries": len(run.test)}
     machine = {"platform": platform.platform(), "python": platform.python_version(), "torch": torch.__version__,
                "threads": torch.get_num_threads(), "gpu": torch.cuda.is_available()}
     return EvalResults(config, model_info, data_info, table1, table2, response, timing, walls, machine)

@@ -1,0 +1,131 @@
+"""Last stage of ``examples/recipes/simdiff_small.sh``: choose the default alpha and bundle the model with its card.
+
+    python examples/recipes/bundle_model.py --run runs/simdiff-small --dest simdiff/assets/models/simdiff-small
+
+Reads the run folder the recipe wrote (``library/``, ``backbone/``, ``diverse/``, ``adapters/``, ``alpha_val/``,
+``stages.log``) and writes into ``--dest``: ``model.pt`` + ``model.json`` (the adapter model with the chosen
+default alpha stored in its config), ``backbone_loss.csv``/``.png``, ``adapters_loss.csv``/``.png`` and
+``MODEL_CARD.md`` (configuration, data sizes, steps, wall times, loss curves, the alpha choice, GPU or not).
+
+Alpha rule (on the validation split, Table 2 of ``simdiff-eval --split val``): among the scales whose FID is at
+most 1.2x the backbone's and whose R-precision top-3 is at most 0.03 below it (the issue's quality bounds), the
+one with the lowest penetration/backbone + sliding/backbone; if none keeps quality, the one with the lowest FID.
+"""
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import json
+import shutil
+import sys
+from datetime import datetime, timezone
+from pathlib import Path
+
+
+def choose_alpha(results: dict) -> tuple[float, list[str]]:
+    """(alpha, the Markdown table lines explaining the choice) from simdiff-eval's results.json."""
+    rows = results["table2"]
+    base = next(r for r in rows if r["alpha"] == 0.0)
+    bt = base["text"]
+
+    def score(r: dict) -> float:
+        return (r["physics"]["penetration"] / max(base["physics"]["penetration"], 1e-9)
+                + r["physics"]["sliding"] / max(base["physics"]["sliding"], 1e-9))
+
+    def keeps_quality(r: dict) -> bool:
+        t = r["text"]
+        return (t["fid"]["mean"] <= 1.2 * bt["fid"]["mean"]
+                and t["r_precision_top3"]["mean"] >= bt["r_precision_top3"]["mean"] - 0.03)
+
+    candidates = [r for r in rows if r["alpha"] > 0.0]
+    ok = [r for r in candidates if keeps_quality(r)]
+    chosen = min(ok, key=score) if ok else min(candidates, key=lambda r: r["text"]["fid"]["mean"])
+    lines = ["| alpha | FID | R-prec top-3 | penetration mm | sliding mm | keeps quality | physics score |",
+             "|---:|---:|---:|---:|---:|---|---:|"]
+    for r in rows:
+        mark = " **(chosen)**" if r is chosen else ""
+        lines.append(f"| {r['alpha']:g}{mark} | {r['text']['fid']['mean']:.3f} | "
+                     f"{r['text']['r_precision_top3']['mean']:.3f} | {r['physics']['penetration']:.3f} | "
+                     f"{r['physics']['sliding']:.3f} | {'-' if r is base else keeps_quality(r)} | {score(r):.2f} |")
+    rule = "lowest physics score among those keeping quality" if ok else "none keeps quality: lowest FID"
+    return float(chosen["alpha"]), lines + ["", f"Rule: {rule}."]
+
+
+def stage_minutes(log: Path) -> dict[str, float]:
+    out: dict[str, float] = {}
+    if log.is_file():
+        for line in log.read_text().splitlines():
+            name, start, end = line.split()
+            out[name] = (int(end) - int(start)) / 60.0
+    return out
+
+
+def _json(path: Path) -> dict:
+    return json.loads(path.read_text()) if path.is_file() else {}
+
+
+def bundle(run: Path, dest: Path) -> Path:
+    import torch
+
+    from simdiff.model import SimDiffModel, load_checkpoint, save_checkpoint
+
+    trained = load_checkpoint(run / "adapters" / "model.pt")
+    alpha, alpha_lines = choose_alpha(_json(run / "alpha_val" / "results.json"))
+    adapters_cfg = dataclasses.replace(trained.config.adapters, default_alpha=alpha)
+    model = SimDiffModel(trained.config.backbone, adapters_cfg)
+    model.load_state_dict(trained.model.state_dict())
+    backbone_meta = _json(run / "backbone" / "model.json").get("meta", {})
+    library = _json(run / "library" / "library.json")
+    augment = _json(run / "diverse" / "augment.json")
+    walls = stage_minutes(run / "stages.log")
+    gpu = torch.cuda.is_available()
+    meta = {**trained.meta, "provisional": False, "adapters_trained": True, "default_alpha_rule": "val Table 2",
+            "backbone_steps": backbone_meta.get("steps"), "adapter_steps": trained.meta.get("steps"),
+            "augmented_pairs": augment.get("kept"), "gpu": gpu}
+    dest.mkdir(parents=True, exist_ok=True)
+    path = save_checkpoint(dest / "model.pt", model, schedule=trained.config.schedule,
+                           stats=(trained.mean, trained.std), meta=meta)
+    for stage in ("backbone", "adapters"):
+        for ext in ("csv", "png"):
+            src = run / stage / f"loss.{ext}"
+            if src.is_file():
+                shutil.copyfile(src, dest / f"{stage}_loss.{ext}")
+    b = trained.config.backbone
+    card = [
+        f"# {dest.name}", "",
+        "SimDiff at small scale, trained on this project's built-in motion library with "
+        "`examples/recipes/simdiff_small.sh` (both stages with `simdiff-train`; data with `simdiff-dataset`).", "",
+        "| | |", "|---|---|",
+        f"| backbone | MDM transformer encoder, d {b.latent_dim}, {b.num_layers} layers, {b.num_heads} heads, "
+        f"ff {b.ff_size}, text {b.text_encoder} ({b.text_dim}-d) |",
+        f"| adapters | {adapters_cfg.sim_encoder} Sim Encoder, placement {adapters_cfg.placement}, "
+        f"**default alpha {alpha:g}** (chosen on the validation split, below) |",
+        f"| backbone data | built-in library: {library.get('clips')} clips, splits {library.get('splits')} |",
+        f"| adapter data | `simdiff-dataset augment --setting diverse`: {augment.get('units')} rollouts, "
+        f"{augment.get('kept')} kept ({augment.get('kept', 0) / max(augment.get('units', 1), 1):.0%}), "
+        f"mode {augment.get('mode')} |",
+        f"| steps | backbone {backbone_meta.get('steps')}, adapters {trained.meta.get('steps')} (backbone frozen) |",
+        f"| final loss | backbone {backbone_meta.get('final_loss')}, adapters {trained.meta.get('final_loss')} |",
+        f"| wall time (min) | {', '.join(f'{k} {v:.0f}' for k, v in walls.items()) or 'not recorded'} |",
+        f"| GPU | {'yes' if gpu else 'no (CPU only)'} |", "",
+        "## Loss curves", "", "![backbone loss](backbone_loss.png)", "", "![adapter loss](adapters_loss.png)", "",
+        "## Default alpha (validation split, `simdiff-eval --split val --quick`)", "", *alpha_lines, "",
+        "## Metrics", "",
+        "The test-split evaluation (Table 1 and 2 analogues, environment response, inference time, targets) is "
+        "`docs/eval/` in the repository, made by `simdiff-eval --model " + dest.name + "`.", "",
+        f"Bundled {datetime.now(timezone.utc):%Y-%m-%d %H:%M} UTC from `{run}`.", ""]
+    (dest / "MODEL_CARD.md").write_text("\n".join(card))
+    return path
+
+
+def main(argv: list[str] | None = None) -> int:
+    p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("--run", type=Path, required=True, help="the recipe's run folder")
+    p.add_argument("--dest", type=Path, required=True, help="model folder to write (e.g. simdiff/assets/models/X)")
+    args = p.parse_args(argv)
+    print("bundled:", bundle(args.run, args.dest))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

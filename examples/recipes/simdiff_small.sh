@@ -1,0 +1,85 @@
+#!/usr/bin/env bash
+# The bundled model `simdiff-small`, end to end, with the project's own commands. Resumable: rerun it after an
+# interruption and it skips finished stages (RUN/<stage>.done) and continues unfinished ones from their last
+# checkpoint (simdiff-train --resume; simdiff-dataset augment records every finished rollout).
+#
+#   bash examples/recipes/simdiff_small.sh                 # RUN=runs/simdiff-small, bundle into the package
+#   RUN=/tmp/try BACKBONE_STEPS=200 ADAPTER_STEPS=100 AUG_LIMIT=20 bash examples/recipes/simdiff_small.sh  # smoke
+#
+# Stages and their time budget on the shared 2-core CPU machine this project is developed on (no GPU; measured
+# step times in the comments, FACTS.md section 9 for the unloaded figures). Every training stage checkpoints
+# every CHECKPOINT_MINUTES (5) minutes and stops at its step count or its MAX_MINUTES cap, whichever comes first.
+#   1. library     simdiff-dataset library (2,000 clips, 25 families)                         ~2 min
+#   2. backbone    simdiff-train, MDM recipe, MiniLM text, d256/4 layers/ff512, 6 s windows,  <= 240 min
+#                  batch 32, bf16 (0.6 s/step at batch 16 measured under load: ~1 s/step at batch 32)
+#   3. augment     simdiff-dataset augment --setting diverse (one parameter changed at a time) on the train and
+#                  val splits, AUG_CONDITIONS environments per clip, fast controller mode     <= ~300 min
+#                  (6.3 s per rollout per worker measured; 1,700 clips x 3 = 5,100 rollouts / 2 workers)
+#   4. adapters    simdiff-train --mode adapters --init-from the backbone (frozen), continuous Sim Encoder,
+#                  batch 32                                                                     <= 120 min
+#   5. alpha       simdiff-eval --split val --quick on the adapter model: Table 2 on the validation split
+#                                                                                              ~10 min
+#   6. bundle      examples/recipes/bundle_model.py: default alpha chosen from step 5, model card with the
+#                  configuration, data sizes, steps, wall times, loss curves, into simdiff/assets/models/simdiff-small
+# Then `simdiff-eval --out docs/eval/full --model simdiff-small` writes the test-split report the card links.
+set -euo pipefail
+cd "$(dirname "$0")/../.."
+
+PY=${PY:-.venv/bin/python}
+RUN=${RUN:-runs/simdiff-small}
+DEST=${DEST:-simdiff/assets/models/simdiff-small}
+CLIPS=${CLIPS:-2000}
+THREADS=${THREADS:-1}                # 1 is steadiest on a shared 2-core machine
+WORKERS=${WORKERS:-2}
+CHECKPOINT_MINUTES=${CHECKPOINT_MINUTES:-5}
+BACKBONE_STEPS=${BACKBONE_STEPS:-15000}
+BACKBONE_MAX_MINUTES=${BACKBONE_MAX_MINUTES:-240}
+AUG_CONDITIONS=${AUG_CONDITIONS:-3}
+AUG_MODE=${AUG_MODE:-fast}
+# The paper's d_L2 <= 7.0 is ambiguous about normalisation (FACTS.md section 3). On normalised features the
+# filter keeps 8% of library rollouts (docs/library.md), too few to teach the adapters anything; on raw features
+# a tracked walk scores ~2.2, so the filter then removes only bad tracking. Still `tracked` is required.
+DL2_SPACE=${DL2_SPACE:-raw}
+AUG_LIMIT=${AUG_LIMIT:-}
+ADAPTER_STEPS=${ADAPTER_STEPS:-6000}
+ADAPTER_MAX_MINUTES=${ADAPTER_MAX_MINUTES:-120}
+export OMP_WAIT_POLICY=${OMP_WAIT_POLICY:-PASSIVE}  # spin-waiting is 5-20x slower under contention
+
+mkdir -p "$RUN"
+LOG="$RUN/stages.log"   # "<stage> <start epoch> <end epoch>" per finished stage: the card's wall times
+
+stage() {  # stage NAME COMMAND...: run once; a rerun after success is skipped
+  local name=$1; shift
+  if [[ -f "$RUN/$name.done" ]]; then echo "== $name: done earlier, skipped"; return; fi
+  echo "== $name: $*"
+  local start; start=$(date +%s)
+  "$@"
+  echo "$name $start $(date +%s)" >> "$LOG"
+  touch "$RUN/$name.done"
+}
+
+stage library "$PY" -m simdiff.cli.dataset library --out "$RUN/library" --clips "$CLIPS"
+
+stage backbone "$PY" -m simdiff.cli.train --data "$RUN/library" --out "$RUN/backbone" --resume \
+  --latent-dim 256 --layers 4 --ff-size 512 --heads 4 --text-encoder all-minilm-l6-v2 \
+  --batch-size 32 --pad-to batch --max-frames 120 --min-frames 24 --lr 2e-4 --ema 0.999 \
+  --steps "$BACKBONE_STEPS" --max-minutes "$BACKBONE_MAX_MINUTES" --checkpoint-minutes "$CHECKPOINT_MINUTES" \
+  --precision bf16 --threads "$THREADS" --meta '{"recipe": "examples/recipes/simdiff_small.sh", "stage": "backbone"}'
+
+aug_args=(--setting diverse --conditions "$AUG_CONDITIONS" --mode "$AUG_MODE" --dl2-space "$DL2_SPACE"
+          --split train --split val --workers "$WORKERS")
+[[ -n "$AUG_LIMIT" ]] && aug_args+=(--limit "$AUG_LIMIT")
+stage augment "$PY" -m simdiff.cli.dataset augment "$RUN/library" --out "$RUN/diverse" "${aug_args[@]}"
+
+stage adapters "$PY" -m simdiff.cli.train --mode adapters --data "$RUN/diverse" --out "$RUN/adapters" --resume \
+  --init-from "$RUN/backbone/model.pt" --sim-encoder continuous --placement after --default-alpha 1.0 \
+  --batch-size 32 --pad-to batch --max-frames 120 --min-frames 24 --lr 1e-4 \
+  --steps "$ADAPTER_STEPS" --max-minutes "$ADAPTER_MAX_MINUTES" --checkpoint-minutes "$CHECKPOINT_MINUTES" \
+  --precision bf16 --threads "$THREADS" --meta '{"recipe": "examples/recipes/simdiff_small.sh", "stage": "adapters"}'
+
+stage alpha "$PY" -m simdiff.cli.eval --quick --split val --model "$RUN/adapters/model.pt" --data "$RUN/library" \
+  --alphas 0.01,0.05,0.1,0.2,0.3,0.4,0.5,0.6,0.7,0.8,0.9,1.0 --out "$RUN/alpha_val" --threads "$THREADS"
+
+stage bundle "$PY" examples/recipes/bundle_model.py --run "$RUN" --dest "$DEST"
+
+echo "bundled into $DEST; next: simdiff-eval --model $DEST --out docs/eval/full"
