@@ -5,6 +5,7 @@ Examples:
   simdiff-eval --out docs/eval/full                      # full sizes (about an hour on 2 CPU cores)
   simdiff-eval --model runs/adapters/model.pt --samples 96 --replications 3 --out /tmp/eval
   simdiff-eval --model simdiff-small --data /path/to/HumanML3D --out eval_hml3d
+  simdiff-eval --from-results docs/eval/quick/results.json --out docs/eval/quick   # re-render only
 
 Writes OUT/README.md (Table 1 and 2 analogues beside the paper's rows, environment-response plots, inference
 time as side-by-side ratios, every target of the bundled-model issue with its gap and cause), the PNG plots and
@@ -33,6 +34,7 @@ def build_parser() -> argparse.ArgumentParser:
                                     "--quick: 0.1,0.5,1)")
     p.add_argument("--split", default="test", help="dataset split to evaluate on (val: to choose alpha)")
     p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--from-results", metavar="JSON", help="re-render OUT from a results.json; measure nothing")
     p.add_argument("--threads", type=int, default=1, help="torch CPU threads (1: steadiest on a shared machine)")
     return p
 
@@ -60,11 +62,23 @@ def main(argv: list[str] | None = None) -> int:
             print(f"simdiff-eval: --alphas: expected comma-separated numbers, got {args.alphas!r}", file=sys.stderr)
             return 2
     try:
-        config = EvalConfig.quick(**overrides) if args.quick else EvalConfig.full(**overrides)
-        results = run_evaluation(args.model, args.data, config, progress=log.info)
+        if args.from_results:
+            import json
+            from pathlib import Path
+
+            from simdiff.evaluation.protocol import EvalResults
+
+            results = EvalResults.from_dict(json.loads(Path(args.from_results).read_text()))
+        else:
+            config = EvalConfig.quick(**overrides) if args.quick else EvalConfig.full(**overrides)
+            results = run_evaluation(args.model, args.data, config, progress=log.info)
         out = args.out or ("docs/eval/quick" if args.quick else "docs/eval/full")
-        command = "simdiff-eval " + shlex.join(argv if argv is not None else sys.argv[1:])
-        path = write_report(results, out, command=command.strip())
+        command = ("simdiff-eval " + shlex.join(argv if argv is not None else sys.argv[1:])).strip()
+        if args.from_results:
+            command = results.machine.get("command", "simdiff-eval") + " (re-rendered by " + command + ")"
+        else:
+            results.machine["command"] = command
+        path = write_report(results, out, command=command)
     except SimDiffError as exc:
         print(f"simdiff-eval: {exc}", file=sys.stderr)
         return 2

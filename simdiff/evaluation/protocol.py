@@ -145,6 +145,18 @@ class EvalResults:
     def to_dict(self) -> dict[str, Any]:
         return dataclasses.asdict(self)
 
+    @classmethod
+    def from_dict(cls, data: dict[str, Any]) -> "EvalResults":
+        """Back from ``results.json`` (to re-render a report without re-measuring)."""
+        def row(d: dict[str, Any]) -> Row:
+            text = None if d["text"] is None else {k: tm.Estimate(**v) for k, v in d["text"].items()}
+            return Row(**{**d, "text": text})
+
+        config = {k: tuple(v) if isinstance(v, list) else v for k, v in data["config"].items()}
+        return cls(EvalConfig(**config), data["model"], data["data"], [row(r) for r in data["table1"]],
+                   [row(r) for r in data["table2"]], data["response"], data["timing"], data["wall_s"],
+                   data["machine"])
+
 
 # ------------------------------------------------------------------------------------------- generation
 

@@ -270,9 +270,12 @@ def targets(results: EvalResults) -> list[tuple[str, str, bool | None, str]]:
         t = results.timing
         refused = (f"; {t['projections_refused']} of the timed projections were refused by the simulator "
                    "(malformed x0), which makes PhysDiff look cheaper" if t.get("projections_refused") else "")
-        cause = "" if ok else (f"one {t['projection_mode']} physics projection costs "
-                               f"{t['projection_s_per_sample'] / 4:.2f} s against SimDiff's "
-                               f"{t['per_sample_s'][sampler]['simdiff']:.2f} s per sample here{refused}")
+        per = t["per_sample_s"][sampler]
+        cause = "" if ok else (f"PhysDiff adds 4 {t['projection_mode']} physics projections "
+                               f"({t['projection_s_per_sample']:.1f} s) to the backbone's {per['backbone']:.1f} s, "
+                               f"while SimDiff takes {per['simdiff']:.1f} s: the ratio can reach {claim:g} only "
+                               f"if the projections cost more than {claim - 1:g}x the network's sampling time"
+                               f"{refused}")
         out.append((name, f"{ratio:.1f}x", ok, cause))
     first = results.timing.get("first_sample_s")
     if first is not None:

@@ -130,6 +130,16 @@ def test_environment_response_and_timing_are_complete_and_finite(report):
     assert timing["per_sample_s"]["ddpm1000"]["backbone"] > 5 * timing["per_sample_s"]["ddim50"]["backbone"]
 
 
+def test_results_json_round_trips_to_the_same_page(report, tmp_path):
+    from simdiff.evaluation.protocol import EvalResults
+
+    results, path = report
+    again = EvalResults.from_dict(json.loads((path.parent / RESULTS_FILE).read_text()))
+    assert again.config == results.config
+    page = write_report(again, tmp_path, command="simdiff-eval --quick (test)").read_text()
+    assert page == path.read_text()
+
+
 def test_generator_pairs_noise_and_keeps_input_order(tiny_model):
     gen = Generator(tiny_model, chunk=2)
     prompts = ["a person walks forward.", "a person jumps up high.", "a person squats twice."]
