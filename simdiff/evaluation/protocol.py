@@ -59,13 +59,13 @@ class EvalConfig:
     samplers: tuple[str, ...] = ("ddpm1000", "ddim50")
     ddpm_samples: int = 32  # ddpm1000 rows: one replication of this many (1000 network calls each)
     physdiff_samples: int = 32  # PhysDiff rows: 4 physics projections per sample
-    tracked_samples: int = 16  # per row, projected once under Earth to judge "tracked"
+    tracked_samples: int = 8  # per row, projected once under Earth to judge "tracked"
     projection_mode: str = "fast"  # physics controller mode for PhysDiff and the tracked rate
     alphas: tuple[float, ...] = SWEEP_ALPHAS
     sweep_samples: int = 32
     gravities: tuple[float, ...] = GRAVITIES
     winds: tuple[float, ...] = WINDS
-    response_seeds: int = 8
+    response_seeds: int = 6
     jump_prompts: tuple[str, ...] = JUMP_PROMPTS
     wind_prompts: tuple[str, ...] = WIND_PROMPTS
     response_seconds: float = 4.0
