@@ -39,6 +39,8 @@ log = logging.getLogger("simdiff.watch")
 
 RunJob = Callable[[Request, Path, Progress], dict[str, Any]]
 _RESCAN = object()  # hint: list incoming/ again (events were lost)
+#: How long watchdog's inotify emitter may hold events behind a rename out of the watched folder (+ margin).
+INOTIFY_MOVE_HOLD_S = 0.6
 _STOP = object()
 
 
@@ -119,6 +121,9 @@ class Daemon:
         self._stopping = threading.Event()
         self._cancel = threading.Event()
         self._seen_claims: dict[str, tuple[int | None, float]] = {}
+        # watchdog's inotify emitter holds an unmatched IN_MOVED_FROM for 0.5 s to pair it, and every later event
+        # waits behind it; our own claim renames are such events, so right after one we list incoming/ ourselves.
+        self._blind_until = 0.0
         self.counts = {"done": 0, "failed": 0, "requeued": 0, "taken_over": 0}
 
     # ---- lifecycle -------------------------------------------------------------------------------------------
@@ -212,9 +217,12 @@ class Daemon:
             if now >= next_rescan:
                 self._scan_incoming()
                 next_rescan = now + s.rescan
+            if now < self._blind_until:
+                self._scan_incoming()
             self._evaluate_pending()
             wake = min(next_beat, next_claims, next_rescan)
-            timeout = 0.1 if self._pending else max(0.0, wake - time.monotonic())
+            busy = self._pending or now < self._blind_until
+            timeout = 0.1 if busy else max(0.0, wake - time.monotonic())
             self._drain_hints(timeout)
 
     def _drain_hints(self, timeout: float) -> None:
@@ -305,6 +313,7 @@ class Daemon:
                 self._pending.pop(name, None)
             return
         self._pending.pop(name, None)
+        self._blind_until = time.monotonic() + INOTIFY_MOVE_HOLD_S
         log.info("%s: claimed", job_id)
         self._admit(claim, name, holds_worker)
 
@@ -347,6 +356,7 @@ class Daemon:
         except FileExistsError:
             return
         self._pending.pop(name, None)
+        self._blind_until = time.monotonic() + INOTIFY_MOVE_HOLD_S
         if claim is not None:
             message = f"incoming/{name} is {kind}; requests must be regular files (links are never followed)"
             self._fail(claim, "read", RequestError(message, stage="read"))

@@ -77,7 +77,8 @@ def test_dropped_request_is_done_with_a_complete_result(run_daemon, observer):
     assert result["request"]["wind"] == [2.0, 0.0] and result["request"]["frames"] == 30
     assert result["job"]["id"] == "ok1" and result["job"]["attempts"] == 1
     assert np.load(out / "ok1.npz")["joints"].shape == (30, 22, 3)
-    assert listing(d.root / "processing") == [] and listing(d.root / "incoming") == []
+    wait_for(lambda: listing(d.root / "processing") == [], 5, "the claims to be removed after the commit")
+    assert listing(d.root / "incoming") == []
     d.stop()
 
 
@@ -155,7 +156,8 @@ def test_symlinks_fifos_and_folders_are_refused_and_never_followed(run_daemon, t
         assert err["stage"] == "read" and "regular file" in err["message"]
     assert outside.read_text() == '{"prompt": "walk", "frames": 20}'
     assert os.path.islink(d.root / "failed" / "link.json")  # moved as it is, target untouched
-    assert listing(d.root / "done") == [] and listing(d.root / "processing") == []
+    wait_for(lambda: listing(d.root / "processing") == [], 5, "the claims to be dropped")
+    assert listing(d.root / "done") == []
 
 
 def test_huge_and_deeply_nested_files_are_refused(run_daemon):
@@ -196,7 +198,8 @@ def test_job_error_goes_to_failed_with_stage_and_traceback(run_daemon):
     err = wait_for(lambda: failed(d.root, "boom"), 10, "boom to fail")
     assert (err["stage"], err["type"], err["attempts"]) == ("generate", "ValueError", 1)
     assert "sampler exploded" in err["message"] and any("broken_job" in line for line in err["traceback"])
-    assert listing(d.root / "processing") == [] and listing(d.root / "done") == []
+    wait_for(lambda: listing(d.root / "processing") == [], 5, "the claim to be dropped after the error file")
+    assert listing(d.root / "done") == []
 
 
 def test_status_json_reports_stage_and_progress_while_running(run_daemon, monkeypatch):
@@ -216,7 +219,7 @@ def test_status_json_reports_stage_and_progress_while_running(run_daemon, monkey
     s = wait_for(status, 10, "a status.json in the middle of sampling")
     assert s["total"] == 10 and s["attempt"] == 1 and s["id"] == "slowjob"
     wait_for(lambda: done(d.root, "slowjob"), 15, "the job")
-    assert listing(d.root / "processing") == []
+    wait_for(lambda: listing(d.root / "processing") == [], 5, "the claim to be removed after the commit")
 
 
 @pytest.mark.slow

@@ -17,6 +17,11 @@ def result(root: Path, job_id: str) -> dict | None:
     return json.loads(path.read_text()) if path.exists() else None
 
 
+def idle(root: Path) -> None:
+    """Wait for processing/ to empty: a claim folder is removed just after its commit or failure."""
+    wait_for(lambda: listing(root / "processing") == [], 10, "processing/ to be empty")
+
+
 def running_status(root: Path, job_id: str, min_step: int = 1) -> dict | None:
     for path in (root / "processing").glob(f"{job_id}@*/status.json"):
         try:
@@ -42,7 +47,8 @@ def test_kill9_mid_job_then_restart_completes_once(daemons, tmp_path: Path):
     assert r["job"]["attempts"] == 2
     assert listing(d.root / "done") == ["victim"]
     assert listing(d.root / "done" / "victim") == ["request.json", "result.json", "victim.npz"]
-    assert listing(d.root / "processing") == [] and listing(d.root / "failed") == []
+    idle(d.root)
+    assert listing(d.root / "failed") == []
     assert ledger(tmp_path) == ["victim", "victim"]  # started twice (crash, retry), committed once
     assert "requeued" in d2.text() and "attempt 2/3" in d2.text()
     assert d2.stop() == 0
@@ -63,7 +69,7 @@ def test_poison_request_fails_after_three_attempts(daemons, tmp_path: Path):
     assert json.loads((d.root / "failed" / "poison.json").read_text())["prompt"] == "crash"
     wait_for(lambda: result(d.root, "fine"), 15, "the healthy job queued behind it")
     assert ledger(tmp_path).count("poison") == 3
-    assert listing(d.root / "processing") == []
+    idle(d.root)
 
 
 def test_sigterm_requeues_a_running_job_and_exits_cleanly(daemons):
@@ -119,7 +125,7 @@ def test_stale_claim_of_another_host_is_taken_over_after_its_heartbeat_stops(dae
     assert time.monotonic() - start >= 2.0
     assert r["job"]["host"] == "host-b" and r["job"]["attempts"] == 2
     assert "no heartbeat from host host-a" in b.text()
-    assert listing(a.root / "processing") == []
+    idle(a.root)
 
 
 @pytest.mark.slow
