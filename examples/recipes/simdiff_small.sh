@@ -6,21 +6,23 @@
 #   bash examples/recipes/simdiff_small.sh                 # RUN=runs/simdiff-small, bundle into the package
 #   RUN=/tmp/try BACKBONE_STEPS=200 ADAPTER_STEPS=100 AUG_LIMIT=20 bash examples/recipes/simdiff_small.sh  # smoke
 #
-# Stages and their time budget on the shared 2-core CPU machine this project is developed on (no GPU; measured
-# step times in the comments, FACTS.md section 9 for the unloaded figures). Every training stage checkpoints
-# every CHECKPOINT_MINUTES (5) minutes and stops at its step count or its MAX_MINUTES cap, whichever comes first.
-#   1. library     simdiff-dataset library (2,000 clips, 25 families)                         ~2 min
-#   2. backbone    simdiff-train, MDM recipe, MiniLM text, d256/4 layers/ff512, 6 s windows,  <= 240 min
-#                  batch 32, bf16 (0.6 s/step at batch 16 measured under load: ~1 s/step at batch 32)
-#   3. augment     simdiff-dataset augment --setting diverse (one parameter changed at a time) on the train and
-#                  val splits, AUG_CONDITIONS environments per clip, fast controller mode     <= ~300 min
-#                  (6.3 s per rollout per worker measured; 1,700 clips x 3 = 5,100 rollouts / 2 workers)
-#   4. adapters    simdiff-train --mode adapters --init-from the backbone (frozen), continuous Sim Encoder,
-#                  batch 32                                                                     <= 120 min
-#   5. alpha       simdiff-eval --split val --quick on the adapter model: Table 2 on the validation split
-#                                                                                              ~10 min
-#   6. bundle      examples/recipes/bundle_model.py: default alpha chosen from step 5, model card with the
-#                  configuration, data sizes, steps, wall times, loss curves, into simdiff/assets/models/simdiff-small
+# Stages and their time budget on the shared 2-core CPU machine this project is developed on (no GPU). Every
+# training stage checkpoints every CHECKPOINT_MINUTES (5) minutes and stops at its step count or its MAX_MINUTES
+# cap, whichever comes first. Step times: FACTS.md section 9 (unloaded) and measured here on 2026-12-14 at load
+# average 8-9 (a smoke run of this script: CLIPS=60 BACKBONE_STEPS=20 ADAPTER_STEPS=10 AUG_LIMIT=6 AUG_CONDITIONS=1).
+#   1. library     simdiff-dataset library (2,000 clips, 25 families)                     ~2 min (6 s for 60)
+#   2. backbone    simdiff-train, MDM recipe, MiniLM text, d256/4 layers/ff512, 6 s      <= 240 min
+#                  windows, batch 32, bf16: ~0.5-1 s/step unloaded, 3.9 s/step measured under load, so the
+#                  cap, not BACKBONE_STEPS, ends it on a busy machine
+#   3. augment     simdiff-dataset augment --setting diverse (one parameter changed at a   ~300 min unloaded
+#                  time) on train + val, AUG_CONDITIONS per clip, fast controller mode: 6.3 s per rollout per
+#                  worker unloaded (bench dataset), 21 s measured under load; 1,700 clips x 3 = 5,100 rollouts
+#   4. adapters    simdiff-train --mode adapters --init-from the backbone (frozen),       <= 120 min
+#                  continuous Sim Encoder, batch 32 (0.48 s/step measured at batch 6 under load)
+#   5. alpha       simdiff-eval --quick --split val, the paper's 12 alphas: Table 2 on   ~25 min under load
+#                  the validation split
+#   6. bundle      examples/recipes/bundle_model.py: default alpha chosen from step 5,   < 1 min
+#                  model card (configuration, data sizes, steps, wall times, loss curves) into DEST
 # Then `simdiff-eval --out docs/eval/full --model simdiff-small` writes the test-split report the card links.
 set -euo pipefail
 cd "$(dirname "$0")/../.."
