@@ -127,6 +127,10 @@ def test_examples_are_valid_and_documented():
     for path in files:
         request = parse_request(path.read_bytes(), path.stem)
         assert request.name
+        if request.model is not None:  # an example must run as it is: its model must be installed
+            from simdiff.generation import available_models
+
+            assert request.model in available_models(), f"{path.name} names a model that is not bundled"
     readme = (EXAMPLES / "README.md").read_text()
     for path in files:
         assert path.name in readme, f"{path.name} is not described in examples/requests/README.md"
