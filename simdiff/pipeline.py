@@ -106,11 +106,24 @@ def write_result(out_dir: Path, result: Mapping[str, Any]) -> Path:
     return path
 
 
-def warm_up(model: str | None = None, models_dir: Path | None = None) -> None:
-    """Load the model once so the first job does not pay for it (the model cache keeps it warm)."""
+def warm_up(model: str | None = None, models_dir: Path | None = None, *, load_model: bool = True) -> None:
+    """Import everything a job needs and (unless ``load_model=False``) load the model, so the first job does not
+    pay for it; the model cache keeps it warm.
+
+    Call it once, from one thread, before jobs run on several: CPython can hand a thread that imports a package
+    another thread is still importing a half-initialised module (seen here as an ImportError inside generate).
+    """
+    import exporters.bvh  # noqa: F401  (the writers exporters loads lazily on first use)
+    import exporters.npz  # noqa: F401
+    import exporters.preview  # noqa: F401
+    import exporters.usd  # noqa: F401
+    import simdiff.evaluation  # noqa: F401
+    import simdiff.model  # noqa: F401
+    import simdiff.physics  # noqa: F401
     from simdiff import generation
 
-    generation.load_model(resolve_model(model, models_dir))
+    if load_model:
+        generation.load_model(resolve_model(model, models_dir))
 
 
 def resolve_model(model: str | None, models_dir: Path | None = None) -> str | Path | None:

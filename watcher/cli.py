@@ -2,7 +2,6 @@
 from __future__ import annotations
 
 import argparse
-import functools
 import logging
 import os
 import signal
@@ -50,7 +49,8 @@ def build_parser() -> argparse.ArgumentParser:
                    help="on SIGINT/SIGTERM let running jobs finish this long, then requeue them (default 10)")
     p.add_argument("--host-id", default=None,
                    help="this machine's id in claim tokens (default $SIMDIFF_HOST_ID or /etc/machine-id)")
-    p.add_argument("--no-warm", dest="warm", action="store_false", help="do not load the model at start-up")
+    p.add_argument("--no-warm", dest="warm", action="store_false",
+                   help="do not load the default model at start-up (the first job loads the model it names)")
     p.add_argument("--log-level", default="INFO", choices=("DEBUG", "INFO", "WARNING", "ERROR"))
     return p
 
@@ -70,11 +70,7 @@ def main(argv: Sequence[str] | None = None, run_job: RunJob | None = None) -> in
         print(f"simdiff-watch: --models {args.models} is not a folder", file=sys.stderr)
         return 2
     if run_job is None:
-        from simdiff import pipeline
-
-        run_job = functools.partial(pipeline.run, models_dir=args.models)
-        if args.warm:  # in the background: pickup starts at once, the first job waits for the model if needed
-            threading.Thread(target=_warm, args=(args.models,), name="simdiff-warm-up", daemon=True).start()
+        run_job = _production_job(args.models, args.warm)
     settings = Settings(root=args.dir, workers=args.workers, poll=args.poll, settle=args.settle, stale=args.stale,
                         rescan=args.rescan, grace=args.grace, host_id=args.host_id)
     daemon = Daemon(settings, run_job)
@@ -92,13 +88,28 @@ def main(argv: Sequence[str] | None = None, run_job: RunJob | None = None) -> in
     return 0
 
 
-def _warm(models_dir: Path | None) -> None:
+def _production_job(models_dir: Path | None, load_model: bool) -> RunJob:
+    """``simdiff.pipeline.run`` behind a warm-up in the background: pickup starts at once, and jobs wait until
+    the pipeline's modules are imported (from that one thread) and, unless --no-warm, the model is loaded."""
     from simdiff import pipeline
 
-    try:
-        pipeline.warm_up(None, models_dir)
-    except Exception as exc:  # a missing model fails each job with its own clear error; keep watching
-        logging.getLogger("simdiff.watch").warning("model warm-up failed: %s", exc)
+    ready = threading.Event()
+
+    def warm() -> None:
+        try:
+            pipeline.warm_up(None, models_dir, load_model=load_model)
+        except Exception as exc:  # a missing model fails each job with its own clear error; keep watching
+            logging.getLogger("simdiff.watch").warning("warm-up failed: %s", exc)
+        finally:
+            ready.set()
+
+    threading.Thread(target=warm, name="simdiff-warm-up", daemon=True).start()
+
+    def run_job(request, out_dir, progress):
+        ready.wait()
+        return pipeline.run(request, out_dir, progress, models_dir=models_dir)
+
+    return run_job
 
 
 if __name__ == "__main__":
