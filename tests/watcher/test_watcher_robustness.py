@@ -131,8 +131,10 @@ def test_stale_claim_of_another_host_is_taken_over_after_its_heartbeat_stops(dae
 @pytest.mark.slow
 def test_a_live_slow_daemon_keeps_its_claim(daemons, tmp_path: Path):
     a = daemons("--settle", "1", "--host-id", "host-a", "--stale", "2", env={"SIMDIFF_TEST_STEP_S": "0.6"})
-    b = daemons("--settle", "1", "--host-id", "host-b", "--stale", "2")
     drop(a.root, "steady.json", {"prompt": "walk", "frames": 20})
+    wait_for(lambda: running_status(a.root, "steady", 1), 15, "host-a to be running it")
+    b = daemons("--settle", "1", "--host-id", "host-b", "--stale", "2")
     r = wait_for(lambda: result(a.root, "steady"), 30, "the job")  # 6 s of work, 2 s stale limit
     assert ledger(tmp_path) == ["steady"]  # heartbeats kept host-b from stealing it
-    assert r["job"]["attempts"] == 1
+    assert r["job"]["attempts"] == 1 and r["job"]["host"] == "host-a"
+    assert "requeued" not in b.text()
