@@ -68,7 +68,7 @@ def test_bvhio_and_our_reader_match_the_rig(walk, tmp_path, options):
 
 def test_real_mocap_fidelity(mocap_joints_dir, tmp_path):
     """BVH bones are rigid: the file carries the fitted rig exactly and the mocap clip to within millimetres."""
-    from conftest import make_motion
+    from tests.exporters.conftest import make_motion
 
     for name in ("cmu_02_01", "cmu_131_03", "deepmimic_cartwheel"):
         motion = make_motion(np.load(mocap_joints_dir / f"{name}_joints22.npy"))

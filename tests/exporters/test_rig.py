@@ -15,7 +15,7 @@ def test_rigid_motion_is_reproduced_by_rigid_fk(walk):
 
 
 def test_local_translations_put_every_joint_on_the_source(mocap_joints_dir):
-    from conftest import make_motion
+    from tests.exporters.conftest import make_motion
 
     motion = make_motion(np.load(mocap_joints_dir / "deepmimic_spinkick_joints22.npy"))
     rig = build_rig(motion)

@@ -109,7 +109,7 @@ def test_usd_validation_reports_no_errors(walk, tmp_path):
 
 
 def test_real_mocap_is_reproduced_exactly(mocap_joints_dir, tmp_path):
-    from conftest import make_motion
+    from tests.exporters.conftest import make_motion
 
     motion = make_motion(np.load(mocap_joints_dir / "cmu_131_03_joints22.npy"))
     path = write_usd(motion, tmp_path / "hop.usdc", fps=30)
