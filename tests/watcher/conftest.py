@@ -48,7 +48,7 @@ class DaemonProcess:
     ``real=True`` the production ``simdiff-watch`` itself (``simdiff.pipeline.run``)."""
 
     def __init__(self, root: Path, *args: str, env: dict[str, str] | None = None, log: Path | None = None,
-                 real: bool = False):
+                 real: bool = False, must_live: bool = True):
         self.root = root
         self.log = log or root.parent / f"daemon-{time.monotonic_ns()}.log"
         full_env = {**os.environ, **(env or {})}
@@ -59,7 +59,7 @@ class DaemonProcess:
              *args],
             stdout=self._fh, stderr=subprocess.STDOUT, env=full_env, cwd=REPO)
         wait_for(lambda: "watching" in self.text() or self.proc.poll() is not None, 30, "the daemon to start")
-        assert self.proc.poll() is None, self.text()
+        assert self.proc.poll() is None or (not must_live and "watching" in self.text()), self.text()
 
     def text(self) -> str:
         return self.log.read_text(errors="replace") if self.log.exists() else ""
@@ -98,8 +98,9 @@ def daemons(tmp_path: Path, clip_env: dict[str, str]):
     started: list[DaemonProcess] = []
     root = tmp_path / "hot"
 
-    def start(*args: str, env: dict[str, str] | None = None, real: bool = False) -> DaemonProcess:
-        d = DaemonProcess(root, *args, env={**clip_env, **(env or {})}, real=real)
+    def start(*args: str, env: dict[str, str] | None = None, real: bool = False,
+              must_live: bool = True) -> DaemonProcess:
+        d = DaemonProcess(root, *args, env={**clip_env, **(env or {})}, real=real, must_live=must_live)
         started.append(d)
         return d
 

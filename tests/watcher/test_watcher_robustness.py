@@ -56,7 +56,7 @@ def test_kill9_mid_job_then_restart_completes_once(daemons, tmp_path: Path):
 
 def test_poison_request_fails_after_three_attempts(daemons, tmp_path: Path):
     for attempt in range(3):
-        d = daemons("--settle", "1")
+        d = daemons("--settle", "1", must_live=attempt == 0)  # a restart may die on the poison at once
         if attempt == 0:
             drop(d.root, "poison.json", {"prompt": "crash", "frames": 20})
             drop(d.root, "fine.json", {"prompt": "walk", "frames": 20})
