@@ -244,6 +244,9 @@ def commit(claim: Claim, layout: Layout, overwrite: bool) -> bool:
     old = claim.path / "replaced"
     if overwrite and target.exists():
         _rename(target, old)
+    if not target.exists():  # an older failed submission of this id is superseded: never in done/ and failed/
+        for stale in (layout.failed_request(claim.job_id), layout.failed_error(claim.job_id)):
+            stale.unlink(missing_ok=True)
     try:
         os.rename(claim.out, target)
     except OSError as exc:
@@ -253,8 +256,6 @@ def commit(claim: Claim, layout: Layout, overwrite: bool) -> bool:
             raise  # ENOENT without our result in done/: the claim was taken over meanwhile
         # else NFS lost the reply of our own rename
     fsync_dir(layout.done)
-    for stale in (layout.failed_request(claim.job_id), layout.failed_error(claim.job_id)):
-        stale.unlink(missing_ok=True)  # an older failed submission of this id is superseded
     shutil.rmtree(claim.path, ignore_errors=True)
     return True
 
