@@ -40,6 +40,7 @@ class CostWeights:
 
     centroid: float = 100.0
     centroid_low: float = 100.0
+    flight_low: float = 100.0  # the same, "too low" only, while the reference is airborne
     pose: float = 100.0
     torso: float = 10.0
     heading: float = 0.0
@@ -245,7 +246,7 @@ class Tracker:
         cost = w.centroid * np.linalg.norm(d_cen[..., :2], axis=-1)
         # Vertical: symmetric while the reference stands, one-sided (only "too low") while it is airborne,
         # so lower gravity may fly higher without the planner holding the jump down.
-        cost += w.centroid_low * np.where(has, np.abs(d_cen[..., 2]), np.maximum(-d_cen[..., 2], 0.0))
+        cost += np.where(has, w.centroid_low * np.abs(d_cen[..., 2]), w.flight_low * np.maximum(-d_cen[..., 2], 0.0))
         rel = (pos - cen[:, :, None]) - (rpos - rcen[:, None])
         cost += w.pose * np.linalg.norm(rel, axis=-1).mean(axis=-1)
         torso = pos[:, :, _TORSO[1]] - pos[:, :, _TORSO[0]]
