@@ -13,6 +13,7 @@ import threading
 from pathlib import Path
 from typing import Iterator
 
+from simdiff.atomic_file import fsync_dir
 from simdiff.errors import ExportError
 
 
@@ -33,19 +34,6 @@ def check_output_path(path: str | os.PathLike, suffixes: tuple[str, ...]) -> Pat
     if not os.access(folder, os.W_OK | os.X_OK):
         raise ExportError(f"path {str(path)!r}: output folder {str(folder)!r} is not writable")
     return path
-
-
-def _fsync_dir(folder: Path) -> None:
-    try:
-        fd = os.open(folder, os.O_RDONLY | getattr(os, "O_DIRECTORY", 0))
-    except OSError:
-        return
-    try:
-        os.fsync(fd)
-    except OSError:
-        pass  # some network filesystems refuse fsync on a folder; the rename is still atomic
-    finally:
-        os.close(fd)
 
 
 @contextlib.contextmanager
@@ -71,4 +59,4 @@ def atomic_path(path: Path) -> Iterator[Path]:
     finally:
         with contextlib.suppress(FileNotFoundError):
             tmp.unlink()
-    _fsync_dir(path.parent)
+    fsync_dir(path.parent)
