@@ -5,6 +5,9 @@
 - ``clip-vit-b32`` (512-d, MDM's encoder): CLIP ViT-B/32's text tower from a local Hugging Face folder the user
   gives (``config.json``, weights, tokenizer files), loaded with transformers' ``CLIPTextModelWithProjection``.
   As in MDM, prompts are cut to 20 tokens (context 22 with the start/end tokens) and the encoder stays frozen.
+  The same encoder also reads OpenAI's ``ViT-B-32.pt`` (the ``clip`` package's TorchScript archive, or a plain
+  state dict): its text tower is converted to transformers' layout (``convert_openai_clip_text``), with the BPE
+  tokenizer files (``vocab.json`` + ``merges.txt``) beside the file or in a folder given as ``tokenizer_path``.
 
 The embedding is what the backbone's ``embed_text`` takes; the null text for classifier-free guidance is a zero
 vector, produced by the model, not by the encoder. A checkpoint records the encoder's name and refuses another.
@@ -19,12 +22,15 @@ import threading
 import warnings
 from collections import OrderedDict
 from pathlib import Path
-from typing import Iterator, Sequence
+from typing import TYPE_CHECKING, Iterator, Sequence
 
 import torch
 
-from simdiff.errors import ConfigError, MissingAssetError
+from simdiff.errors import CheckpointError, ConfigError, MissingAssetError
 from simdiff.model.config import TEXT_ENCODER_DIMS
+
+if TYPE_CHECKING:
+    from transformers import CLIPTextModelWithProjection
 
 log = logging.getLogger(__name__)
 
@@ -142,25 +148,118 @@ class MiniLMTextEncoder(TextEncoder):
         return self._model.encode(prompts, convert_to_tensor=True, show_progress_bar=False)
 
 
+#: The tokenizer files transformers' CLIPTokenizer reads (OpenAI's .pt does not hold its BPE vocabulary).
+CLIP_TOKENIZER_FILES = ("vocab.json", "merges.txt")
+_OPENAI_LAYER = {"ln_1": "layer_norm1", "ln_2": "layer_norm2", "mlp.c_fc": "mlp.fc1", "mlp.c_proj": "mlp.fc2",
+                 "attn.out_proj": "self_attn.out_proj"}
+
+
+def read_openai_clip_state_dict(path: str | os.PathLike) -> dict[str, torch.Tensor]:
+    """The state dict of OpenAI's CLIP file: a TorchScript archive (``clip``'s ``ViT-B-32.pt``) or a plain one."""
+    path = Path(path)
+    if not path.is_file():
+        raise MissingAssetError(f"text encoder: no OpenAI CLIP file at {path} (expected ViT-B-32.pt, the file the "
+                                "clip package downloads to ~/.cache/clip)")
+    try:
+        with warnings.catch_warnings():  # torch deprecates TorchScript, but OpenAI's file is one
+            warnings.simplefilter("ignore", DeprecationWarning)
+            return dict(torch.jit.load(str(path), map_location="cpu").state_dict())
+    except RuntimeError as jit_exc:  # not TorchScript: a state dict written by torch.save
+        try:
+            state = torch.load(path, map_location="cpu", weights_only=True)
+        except Exception as exc:
+            raise CheckpointError(f"text encoder: {path} is neither a TorchScript archive ({jit_exc}) nor a state "
+                                  f"dict torch.load(weights_only=True) reads ({exc})") from exc
+    if not isinstance(state, dict) or not all(isinstance(v, torch.Tensor) for v in state.values()):
+        raise CheckpointError(f"text encoder: {path}: expected a state dict of tensors, got {type(state).__name__}")
+    return dict(state)
+
+
+def convert_openai_clip_text(state: dict[str, torch.Tensor], tokenizer) -> CLIPTextModelWithProjection:
+    """OpenAI CLIP's text tower (its key names) as transformers' ``CLIPTextModelWithProjection``, the config read
+    from the tensor shapes (heads = width // 64, as OpenAI's ``build_model``); ``visual.*`` and the rest ignored."""
+    from transformers import CLIPTextConfig, CLIPTextModelWithProjection
+
+    needed = ("token_embedding.weight", "positional_embedding", "ln_final.weight", "text_projection")
+    absent = [k for k in needed if k not in state]
+    if absent:
+        raise CheckpointError(f"text encoder: not an OpenAI CLIP state dict (missing {', '.join(absent)})")
+    vocab, width = state["token_embedding.weight"].shape
+    layers = len({k.split(".")[2] for k in state if k.startswith("transformer.resblocks.")})
+    config = CLIPTextConfig(
+        vocab_size=vocab, hidden_size=width, num_hidden_layers=layers, num_attention_heads=width // 64,
+        intermediate_size=state["transformer.resblocks.0.mlp.c_fc.weight"].shape[0],
+        max_position_embeddings=state["positional_embedding"].shape[0],
+        projection_dim=state["text_projection"].shape[1], hidden_act="quick_gelu", layer_norm_eps=1e-5,
+        bos_token_id=tokenizer.bos_token_id, eos_token_id=tokenizer.eos_token_id,
+        pad_token_id=tokenizer.pad_token_id)
+    hf = {"text_model.embeddings.token_embedding.weight": state["token_embedding.weight"],
+          "text_model.embeddings.position_embedding.weight": state["positional_embedding"],
+          "text_model.final_layer_norm.weight": state["ln_final.weight"],
+          "text_model.final_layer_norm.bias": state["ln_final.bias"],
+          # OpenAI multiplies x @ text_projection; a Linear stores the transpose
+          "text_projection.weight": state["text_projection"].t()}
+    for i in range(layers):
+        src, dst = f"transformer.resblocks.{i}.", f"text_model.encoder.layers.{i}."
+        for part in ("weight", "bias"):
+            for q_k_v, tensor in zip("qkv", state[f"{src}attn.in_proj_{part}"].chunk(3)):
+                hf[f"{dst}self_attn.{q_k_v}_proj.{part}"] = tensor
+            for old, new in _OPENAI_LAYER.items():
+                hf[f"{dst}{new}.{part}"] = state[f"{src}{old}.{part}"]
+    model = CLIPTextModelWithProjection(config)
+    missing, unexpected = model.load_state_dict({k: v.float().contiguous() for k, v in hf.items()}, strict=False)
+    missing = [k for k in missing if not k.endswith("position_ids")]
+    if missing or unexpected:
+        raise CheckpointError(f"text encoder: OpenAI CLIP conversion left missing {missing}, unexpected {unexpected}")
+    return model
+
+
+def _clip_tokenizer(folder: Path, weights: Path):
+    from transformers import CLIPTokenizer
+
+    absent = [f for f in CLIP_TOKENIZER_FILES if not (folder / f).is_file()]
+    if absent:
+        raise MissingAssetError(
+            f"text encoder: {weights} holds CLIP's weights but not its BPE tokenizer: {', '.join(absent)} not found "
+            f"in {folder}. Put vocab.json and merges.txt of openai/clip-vit-base-patch32 (from its Hugging Face "
+            "repository, or any transformers CLIP tokenizer folder) beside the file, or pass tokenizer_path.")
+    with _hub_offline():
+        return CLIPTokenizer.from_pretrained(str(folder), local_files_only=True)
+
+
 class CLIPTextEncoder(TextEncoder):
-    """CLIP ViT-B/32's projected text embedding (MDM's ``encode_text``) from a local Hugging Face folder."""
+    """CLIP ViT-B/32's projected text embedding (MDM's ``encode_text``), from a local Hugging Face folder or
+    OpenAI's ``ViT-B-32.pt`` (with ``vocab.json`` + ``merges.txt`` beside it or in ``tokenizer_path``)."""
 
     name = CLIP
     dim = TEXT_ENCODER_DIMS[CLIP]
     max_tokens = CLIP_MAX_TOKENS
 
-    def __init__(self, path: str | os.PathLike | None = None, cache_size: int = 100_000) -> None:
+    def __init__(self, path: str | os.PathLike | None = None, cache_size: int = 100_000,
+                 tokenizer_path: str | os.PathLike | None = None) -> None:
         super().__init__(cache_size)
         path = path if path is not None else os.environ.get(CLIP_PATH_ENV)
         if path is None:
             raise MissingAssetError(
                 f"text encoder: {CLIP} needs a local CLIP ViT-B/32 folder (Hugging Face format: config.json, "
-                f"model.safetensors or pytorch_model.bin, tokenizer files); pass its path or set {CLIP_PATH_ENV}. "
-                "It cannot be downloaded here.")
+                f"model.safetensors or pytorch_model.bin, tokenizer files) or OpenAI's ViT-B-32.pt; pass its path "
+                f"or set {CLIP_PATH_ENV}. It cannot be downloaded here.")
         path = Path(path)
+        if path.suffix == ".pt" or path.is_file():
+            state = read_openai_clip_state_dict(path)
+            self._tokenizer = _clip_tokenizer(Path(tokenizer_path) if tokenizer_path else path.parent, path)
+            self._model = convert_openai_clip_text(state, self._tokenizer)
+        else:
+            self._load_folder(path)
+        self._model.eval().requires_grad_(False)
+        proj = int(self._model.config.projection_dim)
+        if proj != self.dim:
+            raise ConfigError(f"text encoder: {path} projects to {proj} dimensions; CLIP ViT-B/32 gives {self.dim}")
+
+    def _load_folder(self, path: Path) -> None:
         if not (path / "config.json").is_file():
             raise MissingAssetError(f"text encoder: no CLIP model folder at {path} (expected config.json, weights "
-                                    "and tokenizer files of openai/clip-vit-base-patch32)")
+                                    "and tokenizer files of openai/clip-vit-base-patch32, or OpenAI's ViT-B-32.pt)")
         from transformers import CLIPTextModelWithProjection, CLIPTokenizer
 
         with _hub_offline():
@@ -169,10 +268,6 @@ class CLIPTextEncoder(TextEncoder):
                 self._model = CLIPTextModelWithProjection.from_pretrained(str(path), local_files_only=True)
             except (OSError, ValueError) as exc:
                 raise MissingAssetError(f"text encoder: could not load CLIP from {path}: {exc}") from exc
-        self._model.eval().requires_grad_(False)
-        proj = int(self._model.config.projection_dim)
-        if proj != self.dim:
-            raise ConfigError(f"text encoder: {path} projects to {proj} dimensions; CLIP ViT-B/32 gives {self.dim}")
 
     def _token_count(self, prompt: str) -> int:
         return len(self._tokenizer(prompt, add_special_tokens=False)["input_ids"])
