@@ -31,7 +31,7 @@ import numpy as np
 from tqdm import tqdm
 
 from simdiff.data import folder
-from simdiff.errors import ConfigError, DatasetError
+from simdiff.errors import ConfigError, DatasetError, InvalidMotionError
 
 log = logging.getLogger(__name__)
 
@@ -189,7 +189,8 @@ def run_unit(src: Path, out: Path, unit: Unit, cfg: AugmentConfig, family: str) 
                 "wind_source_frame": list(unit.wind), "yaw": yaw,
             })
         record["kept"] = keep
-    except DatasetError as exc:  # a corrupt source clip: counted, never fatal
+    # A corrupt source clip (unreadable, or joints the simulator refuses: teleports, broken bones): counted, never fatal.
+    except (DatasetError, InvalidMotionError) as exc:
         record.update(error=str(exc), reason=f"corrupt source clip: {exc}")
     record["wall_s"] = time.perf_counter() - start
     folder.write_json(out / PROGRESS_DIR / f"{unit.out_id}.json", record)

@@ -144,3 +144,18 @@ def test_cli_reports_bad_input_without_a_traceback(tmp_path, capsys):
 
     assert main(["augment", str(tmp_path / "missing"), "--out", str(tmp_path / "o"), "--setting", "binary"]) == 2
     assert "does not exist" in capsys.readouterr().err
+
+
+def test_a_clip_the_simulator_refuses_is_counted_not_fatal(source, tmp_path):
+    """project() raises InvalidMotionError for a teleporting root; augment records it like a corrupt file."""
+    broken = tmp_path / "teleport"
+    shutil.copytree(source, broken)
+    path = broken / "new_joints" / "000001.npy"
+    joints = np.load(path)
+    joints[20:] += np.array([5.0, 0.0, 0.0], np.float32)  # a 5 m jump between two frames
+    np.save(path, joints)
+    (broken / "train.txt").write_text("000001\n000002\n")
+    summary = augment(broken, tmp_path / "out", AugmentConfig(setting="binary", mode="fast"), workers=1, progress=False)
+    assert summary.units == 2 and summary.errors == 2 and summary.kept == 0
+    record = json.loads((tmp_path / "out" / "progress" / "000001.json").read_text())
+    assert "corrupt source clip" in record["reason"]
