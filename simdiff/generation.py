@@ -36,7 +36,7 @@ log = logging.getLogger(__name__)
 #: Folder of the bundled checkpoints, one sub-folder per model.
 MODELS_DIR = Path(__file__).resolve().parent / "assets" / "models"
 #: The model ``model=None`` means.
-DEFAULT_MODEL = "simdiff-small-provisional"
+DEFAULT_MODEL = "simdiff-small"
 #: File name of the checkpoint inside a model folder (its config JSON is ``model.json``).
 MODEL_FILE = "model.pt"
 DEFAULT_SECONDS = 6.0  # MDM's default motion length

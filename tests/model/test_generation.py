@@ -110,9 +110,10 @@ def test_official_mdm_file_loads_without_clip_and_samples_with_a_local_clip_fold
 
 def test_available_models_and_default_model():
     models = available_models()
-    assert "simdiff-small-provisional" in models and models["simdiff-small-provisional"].is_file()
+    assert "simdiff-small" in models and models["simdiff-small"].is_file()
     default = load_model(None)
-    assert default.name == "simdiff-small-provisional" and default.provisional
+    assert default.name == "simdiff-small" and not default.provisional
+    assert default.has_adapters and default.checkpoint.meta["mode"] == "adapters"  # trained on phi-labelled data
     assert load_model(None) is default  # cached
     [m] = generate("a person walks forward", seconds=1.0, sampler="ddim:3")
-    assert m.num_frames == 20 and m.meta["model"] == "simdiff-small-provisional"
+    assert m.num_frames == 20 and m.meta["model"] == "simdiff-small" and m.alpha == default.default_alpha
