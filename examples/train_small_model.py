@@ -1,10 +1,11 @@
 """Train a small SimDiff backbone from your own motion clips (22-joint .npy files at 20 fps) and captions.
 
-This is how the provisional bundled model was made (see its MODEL_CARD.md), from the built-in library:
+This is how the backbone of the bundled simdiff-small model was made (stage 1 of its MODEL_CARD.md; the
+adapters were trained on it afterwards), from the built-in library:
 
     simdiff-dataset library --out datasets/library --clips 2000   # docs/library.md
     python examples/train_small_model.py --data datasets/library --out runs/provisional --minutes 30 \\
-        --bundle simdiff/assets/models/simdiff-small-provisional
+        --bundle runs/backbone-bundle
 
 From your own clips: they become a HumanML3D-format folder (features through the official representation,
 left/right mirrored copies as HumanML3D adds them), then ``simdiff-train`` trains on it:

@@ -1,0 +1,35 @@
+"""The bundled default model responds to gravity and wind the way its model card says (slow tier).
+
+Same seed, so the samples differ only by the physics parameters (generation draws no randomness for them).
+"""
+import numpy as np
+import pytest
+
+from simdiff.evaluation.environment_response import pelvis_apex
+from simdiff.generation import generate, load_model
+
+pytestmark = pytest.mark.slow
+PROMPT = "a person jumps in place"
+
+
+def _joints(**kw):
+    return [m.joints for m in generate(PROMPT, seconds=4.0, seed=0, num_samples=3, **kw)]
+
+
+def test_default_model_jumps_higher_in_low_gravity():
+    assert load_model(None).default_alpha == 1.0
+    moon, earth, heavy = (_joints(gravity=g) for g in (-1.62, -9.81, -20.0))
+    for m, e, h in zip(moon, earth, heavy):
+        assert pelvis_apex(m) > pelvis_apex(e) + 0.3 > pelvis_apex(h) + 0.3
+
+
+def test_default_model_drifts_with_the_wind():
+    calm, east, west = (_joints(wind=w) for w in ((0.0, 0.0), (10.0, 0.0), (-10.0, 0.0)))
+    dx = lambda j: j[-1, 0, 0] - j[0, 0, 0]  # pelvis displacement along +X, where w_x pushes
+    assert all(dx(e) - dx(c) > 0.1 for e, c in zip(east, calm))
+    assert all(dx(w) - dx(c) < -0.1 for w, c in zip(west, calm))
+
+
+def test_alpha_zero_is_the_backbone():
+    a, b = _joints(gravity=-1.62, alpha=0.0)[0], _joints(gravity=-20.0, alpha=0.0)[0]
+    np.testing.assert_array_equal(a, b)
