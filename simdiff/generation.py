@@ -49,6 +49,7 @@ class LoadedModel:
     name: str
     checkpoint: Any  # simdiff.model.Checkpoint (typed loosely so importing this module stays torch-light)
     text_encoder_path: str | None = None
+    tokenizer_path: str | None = None
     _text_encoder: Any = dataclasses.field(default=None, repr=False)
     _lock: threading.Lock = dataclasses.field(default_factory=threading.Lock, repr=False)
 
@@ -71,7 +72,8 @@ class LoadedModel:
             if self._text_encoder is None:
                 from simdiff.text import load_text_encoder
 
-                self._text_encoder = load_text_encoder(self.checkpoint.text_encoder, self.text_encoder_path)
+                self._text_encoder = load_text_encoder(self.checkpoint.text_encoder, self.text_encoder_path,
+                                                       self.tokenizer_path)
             return self._text_encoder
 
 
@@ -99,22 +101,25 @@ def _resolve(name_or_path: str | os.PathLike | None) -> tuple[str, Path]:
 
 
 def load_model(name_or_path: str | os.PathLike | None = None, *, stats_dir: str | os.PathLike | None = None,
-               text_encoder_path: str | os.PathLike | None = None) -> LoadedModel:
+               text_encoder_path: str | os.PathLike | None = None,
+               tokenizer_path: str | os.PathLike | None = None) -> LoadedModel:
     """Load (once; cached per file) a model by bundled name or checkpoint path; None = the default model.
 
     stats_dir: folder with Mean.npy/Std.npy for a checkpoint that carries no stats (an official MDM file).
-    text_encoder_path: the local CLIP ViT-B/32 folder for CLIP-conditioned checkpoints.
+    text_encoder_path: the local CLIP ViT-B/32 folder (or OpenAI's ViT-B-32.pt) for CLIP-conditioned checkpoints.
+    tokenizer_path: CLIP's tokenizer folder (vocab.json + merges.txt) when it is not beside ``text_encoder_path``.
     """
     name, path = _resolve(name_or_path)
     stamp = path.stat()  # a rewritten checkpoint (training went on) is loaded afresh
     return _load_cached(name, str(path), (stamp.st_mtime_ns, stamp.st_size),
                         None if stats_dir is None else str(Path(stats_dir).resolve()),
-                        None if text_encoder_path is None else str(text_encoder_path))
+                        None if text_encoder_path is None else str(text_encoder_path),
+                        None if tokenizer_path is None else str(tokenizer_path))
 
 
 @functools.lru_cache(maxsize=8)
 def _load_cached(name: str, path: str, stamp: tuple[int, int], stats_dir: str | None,
-                 text_encoder_path: str | None) -> LoadedModel:
+                 text_encoder_path: str | None, tokenizer_path: str | None) -> LoadedModel:
     from simdiff.model.checkpoint import load_checkpoint
 
     ckpt = load_checkpoint(path)
@@ -127,7 +132,7 @@ def _load_cached(name: str, path: str, stamp: tuple[int, int], stats_dir: str | 
         raise MissingAssetError(f"model: {path} carries no normalisation stats; pass stats_dir= a folder with the "
                                 "Mean.npy and Std.npy it was trained with (HumanML3D's for an official MDM file)")
     log.info("loaded model %s from %s (%s, text encoder %s)", name, path, ckpt.kind, ckpt.text_encoder)
-    return LoadedModel(name, ckpt, text_encoder_path)
+    return LoadedModel(name, ckpt, text_encoder_path, tokenizer_path)
 
 
 def seconds_to_frames(seconds: Any) -> int:

@@ -7,7 +7,9 @@
   As in MDM, prompts are cut to 20 tokens (context 22 with the start/end tokens) and the encoder stays frozen.
   The same encoder also reads OpenAI's ``ViT-B-32.pt`` (the ``clip`` package's TorchScript archive, or a plain
   state dict): its text tower is converted to transformers' layout (``convert_openai_clip_text``), with the BPE
-  tokenizer files (``vocab.json`` + ``merges.txt``) beside the file or in a folder given as ``tokenizer_path``.
+  tokenizer files (``vocab.json`` + ``merges.txt``) beside the file or in a folder given as ``tokenizer_path``
+  (``load_text_encoder``, ``load_model`` and ``simdiff-train --clip-tokenizer-path`` pass it on; the environment
+  variables ``SIMDIFF_CLIP_PATH`` and ``SIMDIFF_CLIP_TOKENIZER_PATH`` stand in for paths not given).
 
 The embedding is what the backbone's ``embed_text`` takes; the null text for classifier-free guidance is a zero
 vector, produced by the model, not by the encoder. A checkpoint records the encoder's name and refuses another.
@@ -41,6 +43,8 @@ DEFAULT_TEXT_ENCODER = MINILM
 CLIP_MAX_TOKENS = 20
 #: Environment variable naming a local CLIP ViT-B/32 folder, used when no path is given.
 CLIP_PATH_ENV = "SIMDIFF_CLIP_PATH"
+#: Environment variable naming CLIP's tokenizer folder (vocab.json + merges.txt), used when no tokenizer_path is given.
+CLIP_TOKENIZER_PATH_ENV = "SIMDIFF_CLIP_TOKENIZER_PATH"
 
 
 def check_prompt(prompt: object, field: str = "prompt") -> str:
@@ -150,6 +154,8 @@ class MiniLMTextEncoder(TextEncoder):
 
 #: The tokenizer files transformers' CLIPTokenizer reads (OpenAI's .pt does not hold its BPE vocabulary).
 CLIP_TOKENIZER_FILES = ("vocab.json", "merges.txt")
+#: The single-file form transformers' ``save_pretrained`` writes instead of them.
+CLIP_TOKENIZER_JSON = "tokenizer.json"
 _OPENAI_LAYER = {"ln_1": "layer_norm1", "ln_2": "layer_norm2", "mlp.c_fc": "mlp.fc1", "mlp.c_proj": "mlp.fc2",
                  "attn.out_proj": "self_attn.out_proj"}
 
@@ -214,17 +220,28 @@ def convert_openai_clip_text(state: dict[str, torch.Tensor], tokenizer) -> CLIPT
     return model
 
 
-def _clip_tokenizer(folder: Path, weights: Path):
+def _clip_tokenizer(weights: Path, tokenizer_path: Path | None):
+    """CLIP's BPE tokenizer from ``tokenizer_path``, else from the folder of ``weights`` (the .pt's folder, or the
+    Hugging Face folder itself): ``vocab.json`` + ``merges.txt``, or the ``tokenizer.json`` transformers writes."""
     from transformers import CLIPTokenizer
 
+    folder = tokenizer_path if tokenizer_path is not None else (weights if weights.is_dir() else weights.parent)
+    if tokenizer_path is not None and not folder.is_dir():
+        raise MissingAssetError(f"text encoder: tokenizer_path {folder} is not a folder (expected one holding "
+                                f"{' and '.join(CLIP_TOKENIZER_FILES)} of openai/clip-vit-base-patch32)")
     absent = [f for f in CLIP_TOKENIZER_FILES if not (folder / f).is_file()]
-    if absent:
+    if absent and not (folder / CLIP_TOKENIZER_JSON).is_file():
+        where = (f"in the tokenizer folder {folder} (tokenizer_path)" if tokenizer_path is not None else
+                 f"in {folder}. Put them beside the weights, or pass tokenizer_path")
         raise MissingAssetError(
             f"text encoder: {weights} holds CLIP's weights but not its BPE tokenizer: {', '.join(absent)} not found "
-            f"in {folder}. Put vocab.json and merges.txt of openai/clip-vit-base-patch32 (from its Hugging Face "
-            "repository, or any transformers CLIP tokenizer folder) beside the file, or pass tokenizer_path.")
+            f"{where} ({' and '.join(CLIP_TOKENIZER_FILES)} of openai/clip-vit-base-patch32, from its Hugging Face "
+            f"repository, or the {CLIP_TOKENIZER_JSON} of any transformers CLIP tokenizer folder)")
     with _hub_offline():
-        return CLIPTokenizer.from_pretrained(str(folder), local_files_only=True)
+        try:
+            return CLIPTokenizer.from_pretrained(str(folder), local_files_only=True)
+        except (OSError, ValueError) as exc:
+            raise MissingAssetError(f"text encoder: could not read CLIP's tokenizer in {folder}: {exc}") from exc
 
 
 class CLIPTextEncoder(TextEncoder):
@@ -239,6 +256,8 @@ class CLIPTextEncoder(TextEncoder):
                  tokenizer_path: str | os.PathLike | None = None) -> None:
         super().__init__(cache_size)
         path = path if path is not None else os.environ.get(CLIP_PATH_ENV)
+        tokenizer_path = tokenizer_path if tokenizer_path is not None else os.environ.get(CLIP_TOKENIZER_PATH_ENV)
+        tokenizer = Path(tokenizer_path) if tokenizer_path else None
         if path is None:
             raise MissingAssetError(
                 f"text encoder: {CLIP} needs a local CLIP ViT-B/32 folder (Hugging Face format: config.json, "
@@ -247,24 +266,24 @@ class CLIPTextEncoder(TextEncoder):
         path = Path(path)
         if path.suffix == ".pt" or path.is_file():
             state = read_openai_clip_state_dict(path)
-            self._tokenizer = _clip_tokenizer(Path(tokenizer_path) if tokenizer_path else path.parent, path)
+            self._tokenizer = _clip_tokenizer(path, tokenizer)
             self._model = convert_openai_clip_text(state, self._tokenizer)
         else:
-            self._load_folder(path)
+            self._load_folder(path, tokenizer)
         self._model.eval().requires_grad_(False)
         proj = int(self._model.config.projection_dim)
         if proj != self.dim:
             raise ConfigError(f"text encoder: {path} projects to {proj} dimensions; CLIP ViT-B/32 gives {self.dim}")
 
-    def _load_folder(self, path: Path) -> None:
+    def _load_folder(self, path: Path, tokenizer: Path | None) -> None:
         if not (path / "config.json").is_file():
             raise MissingAssetError(f"text encoder: no CLIP model folder at {path} (expected config.json, weights "
                                     "and tokenizer files of openai/clip-vit-base-patch32, or OpenAI's ViT-B-32.pt)")
-        from transformers import CLIPTextModelWithProjection, CLIPTokenizer
+        from transformers import CLIPTextModelWithProjection
 
+        self._tokenizer = _clip_tokenizer(path, tokenizer)
         with _hub_offline():
             try:
-                self._tokenizer = CLIPTokenizer.from_pretrained(str(path), local_files_only=True)
                 self._model = CLIPTextModelWithProjection.from_pretrained(str(path), local_files_only=True)
             except (OSError, ValueError) as exc:
                 raise MissingAssetError(f"text encoder: could not load CLIP from {path}: {exc}") from exc
@@ -280,18 +299,33 @@ class CLIPTextEncoder(TextEncoder):
         return self._model(input_ids=tokens["input_ids"], attention_mask=tokens["attention_mask"]).text_embeds
 
 
-_ENCODERS: dict[tuple[str, str | None], TextEncoder] = {}
+_ENCODERS: dict[tuple[str, str | None, str | None], TextEncoder] = {}
 _ENCODERS_LOCK = threading.Lock()
 
 
-def load_text_encoder(name: str = DEFAULT_TEXT_ENCODER, path: str | os.PathLike | None = None) -> TextEncoder:
-    """The text encoder called ``name`` (one instance per name and path, shared with its prompt cache)."""
+def _resolved(path: str | os.PathLike | None) -> str | None:
+    return str(Path(path).resolve()) if path else None
+
+
+def load_text_encoder(name: str = DEFAULT_TEXT_ENCODER, path: str | os.PathLike | None = None,
+                      tokenizer_path: str | os.PathLike | None = None) -> TextEncoder:
+    """The text encoder called ``name`` (one instance per name, path and tokenizer path, shared with its prompt
+    cache). ``tokenizer_path``: CLIP's tokenizer folder (vocab.json + merges.txt) when it is not beside the weights,
+    as with OpenAI's ``ViT-B-32.pt``; only CLIP takes one."""
     factories = {MINILM: MiniLMTextEncoder, CLIP: CLIPTextEncoder}
     if name not in factories:
         raise ConfigError(f"text_encoder: expected one of {', '.join(factories)}, got {name!r}")
-    key = (name, str(Path(path).resolve()) if path is not None else None)
+    if name == CLIP:  # resolve the environment here too, so the cache key names the files really loaded
+        path = path if path is not None else os.environ.get(CLIP_PATH_ENV)
+        tokenizer_path = tokenizer_path if tokenizer_path is not None else os.environ.get(CLIP_TOKENIZER_PATH_ENV)
+    elif tokenizer_path is not None:
+        raise ConfigError(f"tokenizer_path: only the {CLIP} text encoder takes a separate tokenizer folder; "
+                          f"{name} reads its own from its model folder (got {str(tokenizer_path)!r})")
+    key = (name, _resolved(path), _resolved(tokenizer_path))
     with _ENCODERS_LOCK:
         if key not in _ENCODERS:
-            log.info("loading text encoder %s%s", name, f" from {path}" if path else "")
-            _ENCODERS[key] = factories[name](path)
+            log.info("loading text encoder %s%s%s", name, f" from {path}" if path else "",
+                     f" (tokenizer {tokenizer_path})" if tokenizer_path else "")
+            kwargs = {"tokenizer_path": tokenizer_path} if name == CLIP else {}
+            _ENCODERS[key] = factories[name](path, **kwargs)
         return _ENCODERS[key]

@@ -63,6 +63,7 @@ class TrainConfig:
     adapters: AdapterConfig = AdapterConfig()
     schedule: ScheduleConfig = ScheduleConfig()
     text_encoder_path: str | None = None
+    tokenizer_path: str | None = None  # CLIP's vocab.json + merges.txt when not beside text_encoder_path
     steps: int = 1000
     max_minutes: float | None = None
     batch_size: int = 64
@@ -217,7 +218,7 @@ def train(config: TrainConfig, progress: Callable[[int, int, float], Any] | None
                         generator=torch.Generator().manual_seed(config.seed) if sampler is None else None)
 
     model = build_model(config).to(device)
-    encoder = load_text_encoder(model.backbone_config.text_encoder, config.text_encoder_path)
+    encoder = load_text_encoder(model.backbone_config.text_encoder, config.text_encoder_path, config.tokenizer_path)
     optimizer = build_optimizer(model, config)
     named = {n: p for n, p in model.named_parameters() if p.requires_grad}
     ema = EMA(named, config.ema_decay) if config.ema_decay else None

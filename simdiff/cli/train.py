@@ -19,6 +19,10 @@ examples:
   simdiff-train --mode adapters --data HumanML3D-aug --init-from mdm/model000475000.pt \\
       --clip-path clip-vit-base-patch32 --out runs/simdiff
 
+  # the same with OpenAI's ViT-B-32.pt and the tokenizer files (vocab.json, merges.txt) in another folder
+  simdiff-train --mode adapters --data HumanML3D-aug --init-from mdm/model000475000.pt \\
+      --clip-path ~/.cache/clip/ViT-B-32.pt --clip-tokenizer-path clip-tokenizer --out runs/simdiff
+
   # two processes (GPUs, or CPUs with gloo) through PyTorch DDP
   torchrun --nproc-per-node 2 -m simdiff.cli.train --data ... --out ...
 
@@ -55,7 +59,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--resume", action="store_true", help="continue from OUT/train_state.pt")
     g = p.add_argument_group("backbone (new backbones only)")
     g.add_argument("--text-encoder", choices=("all-minilm-l6-v2", "clip-vit-b32"), default="all-minilm-l6-v2")
-    g.add_argument("--clip-path", help="local CLIP ViT-B/32 folder (Hugging Face format)")
+    g.add_argument("--clip-path", help="local CLIP ViT-B/32: a Hugging Face folder, or OpenAI's ViT-B-32.pt")
+    g.add_argument("--clip-tokenizer-path", metavar="DIR",
+                   help="folder with CLIP's vocab.json and merges.txt, when they are not beside --clip-path")
     g.add_argument("--latent-dim", type=int, default=512)
     g.add_argument("--layers", type=int, default=8)
     g.add_argument("--ff-size", type=int, default=1024)
@@ -102,6 +108,7 @@ def main(argv: list[str] | None = None) -> int:
             adapters=AdapterConfig(sim_encoder=args.sim_encoder, placement=args.placement,
                                    default_alpha=args.default_alpha),
             schedule=ScheduleConfig(num_timesteps=args.diffusion_steps), text_encoder_path=args.clip_path,
+            tokenizer_path=args.clip_tokenizer_path,
             steps=args.steps, max_minutes=args.max_minutes, batch_size=args.batch_size, lr=args.lr,
             weight_decay=args.weight_decay, ema_decay=args.ema, checkpoint_minutes=args.checkpoint_minutes,
             log_every=args.log_every, seed=args.seed, pad_to=args.pad_to, min_frames=args.min_frames,

@@ -2,6 +2,7 @@
 text tower with a real tokenizer, written here in the Hugging Face layout a user's ViT-B/32 folder has)."""
 from __future__ import annotations
 
+import shutil
 import string
 
 import pytest
@@ -80,3 +81,17 @@ def test_clip_missing_file_is_a_clear_missing_asset_error(tmp_path, monkeypatch)
         CLIPTextEncoder()
     with pytest.raises(MissingAssetError, match="no CLIP model folder"):
         CLIPTextEncoder(tmp_path / "absent")
+
+
+def test_clip_folder_without_its_tokenizer_takes_a_tokenizer_folder(clip_folder, tmp_path, monkeypatch):
+    monkeypatch.delenv("SIMDIFF_CLIP_TOKENIZER_PATH", raising=False)
+    weights_only = tmp_path / "clip-weights"
+    weights_only.mkdir()
+    for name in ("config.json", "model.safetensors"):
+        shutil.copy(clip_folder / name, weights_only / name)
+    with pytest.raises(MissingAssetError, match=r"not its BPE tokenizer: vocab\.json, merges\.txt not found.*"
+                                                r"tokenizer_path.*tokenizer\.json"):
+        load_text_encoder("clip-vit-b32", weights_only)
+    enc = load_text_encoder("clip-vit-b32", weights_only, tokenizer_path=clip_folder)
+    torch.testing.assert_close(enc.encode(["a person walks", "b"]), CLIPTextEncoder(clip_folder).encode(
+        ["a person walks", "b"]), rtol=0, atol=0)

@@ -12,8 +12,8 @@ import torch
 import torch.nn.functional as F
 from torch import nn
 
-from simdiff.errors import MissingAssetError
-from simdiff.text import CLIPTextEncoder
+from simdiff.errors import ConfigError, MissingAssetError
+from simdiff.text import CLIP, MINILM, CLIPTextEncoder, load_text_encoder
 
 WIDTH, LAYERS, CONTEXT, EMBED = 128, 2, 77, 512  # heads = WIDTH // 64 = 2
 PROMPTS = ["a person walks forward", "b", "a man jumps up, then sits"]
@@ -139,3 +139,88 @@ def test_tokenizer_folder_argument_and_missing_tokenizer(openai_files, tmp_path)
 def test_missing_openai_file_is_a_missing_asset_error(tmp_path):
     with pytest.raises(MissingAssetError, match=r"no OpenAI CLIP file.*ViT-B-32\.pt"):
         CLIPTextEncoder(tmp_path / "ViT-B-32.pt")
+
+
+@pytest.fixture
+def split_files(openai_files, tmp_path):
+    """OpenAI's file alone in one folder, its tokenizer files in another (as a user's cache and a HF download)."""
+    root, _, _ = openai_files
+    (tmp_path / "weights").mkdir()
+    weights = tmp_path / "weights" / "ViT-B-32.pt"
+    weights.write_bytes((root / "ViT-B-32.pt").read_bytes())
+    tokenizer = tmp_path / "clip-tokenizer"
+    tokenizer.mkdir()
+    tokenizer_files(tokenizer)
+    return weights, tokenizer
+
+
+def test_load_text_encoder_passes_a_tokenizer_folder_apart_from_the_weights(openai_files, split_files, monkeypatch):
+    root, sd, _ = openai_files
+    weights, tokenizer = split_files
+    monkeypatch.delenv("SIMDIFF_CLIP_TOKENIZER_PATH", raising=False)
+    with pytest.raises(MissingAssetError, match=r"vocab\.json, merges\.txt not found in .*weights.*tokenizer_path"):
+        load_text_encoder(CLIP, weights)
+    enc = load_text_encoder(CLIP, weights, tokenizer_path=tokenizer)
+    ids = torch.tensor([enc._tokenizer(PROMPTS[0])["input_ids"]])
+    torch.testing.assert_close(enc.encode(PROMPTS[:1])[0], reference_encode_text(sd, ids)[0], rtol=1e-4, atol=1e-5)
+    # the tokenizer folder is part of the cache key: the same folder (however spelled) shares the instance
+    assert load_text_encoder(CLIP, str(weights), tokenizer_path=str(tokenizer / ".." / tokenizer.name)) is enc
+    other = load_text_encoder(CLIP, weights, tokenizer_path=root)
+    assert other is not enc
+    torch.testing.assert_close(other.encode(PROMPTS), enc.encode(PROMPTS))
+    monkeypatch.setenv("SIMDIFF_CLIP_TOKENIZER_PATH", str(tokenizer))
+    assert load_text_encoder(CLIP, weights) is enc  # the environment variable names the same folder
+
+
+def test_missing_tokenizer_folder_or_file_names_what_is_missing(split_files, tmp_path, monkeypatch):
+    weights, tokenizer = split_files
+    monkeypatch.delenv("SIMDIFF_CLIP_TOKENIZER_PATH", raising=False)
+    with pytest.raises(MissingAssetError, match=r"tokenizer_path .*absent is not a folder.*vocab\.json and merges"):
+        load_text_encoder(CLIP, weights, tokenizer_path=tmp_path / "absent")
+    (tokenizer / "merges.txt").unlink()
+    with pytest.raises(MissingAssetError, match=r"merges\.txt not found in the tokenizer folder .*clip-tokenizer"):
+        load_text_encoder(CLIP, weights, tokenizer_path=tokenizer)
+    with pytest.raises(ConfigError, match=r"tokenizer_path: only the clip-vit-b32"):
+        load_text_encoder(MINILM, tokenizer_path=tokenizer)
+
+
+def test_load_model_threads_the_tokenizer_folder_to_sampling(split_files, tmp_path, monkeypatch):
+    """An official MDM file sampled with OpenAI's ViT-B-32.pt and its tokenizer in another folder."""
+    import numpy as np
+
+    from simdiff.generation import generate, load_model
+    from tests.model.conftest import write_official
+
+    weights, tokenizer = split_files
+    monkeypatch.delenv("SIMDIFF_CLIP_TOKENIZER_PATH", raising=False)
+    (tmp_path / "mdm").mkdir()
+    path, _ = write_official(tmp_path / "mdm")
+    stats = tmp_path / "stats"
+    stats.mkdir()
+    np.save(stats / "Mean.npy", np.zeros(263, np.float32))
+    np.save(stats / "Std.npy", np.ones(263, np.float32))
+    without = load_model(path, stats_dir=stats, text_encoder_path=weights)
+    with pytest.raises(MissingAssetError, match=r"vocab\.json, merges\.txt not found"):
+        generate("a person walks", model=without, seconds=0.5, sampler="ddim:2")
+    loaded = load_model(path, stats_dir=stats, text_encoder_path=weights, tokenizer_path=tokenizer)
+    assert loaded is not without and loaded.tokenizer_path == str(tokenizer)
+    assert loaded.text_encoder is load_text_encoder(CLIP, weights, tokenizer_path=tokenizer)
+    [m] = generate("a person walks", model=loaded, seconds=0.5, sampler="ddim:2")
+    assert m.num_frames == 10 and np.isfinite(m.joints).all()
+
+
+def test_train_cli_passes_the_tokenizer_folder(split_files, tiny_dataset, tmp_path, monkeypatch, capsys):
+    """simdiff-train on a CLIP-conditioned tiny backbone with OpenAI's file and a separate tokenizer folder."""
+    from simdiff.cli.train import main
+    from simdiff.model.checkpoint import load_checkpoint
+
+    weights, tokenizer = split_files
+    monkeypatch.delenv("SIMDIFF_CLIP_TOKENIZER_PATH", raising=False)
+    tiny = ["--data", str(tiny_dataset), "--steps", "1", "--batch-size", "2", "--min-frames", "20",
+            "--latent-dim", "32", "--layers", "1", "--ff-size", "64", "--heads", "2", "--diffusion-steps", "10",
+            "--text-encoder", "clip-vit-b32", "--clip-path", str(weights)]
+    assert main([*tiny, "--out", str(tmp_path / "no-tokenizer")]) == 2
+    assert "merges.txt not found" in capsys.readouterr().err
+    assert main([*tiny, "--out", str(tmp_path / "run"), "--clip-tokenizer-path", str(tokenizer)]) == 0
+    ckpt = load_checkpoint(tmp_path / "run" / "model.pt")
+    assert ckpt.text_encoder == "clip-vit-b32" and ckpt.config.backbone.text_dim == EMBED
