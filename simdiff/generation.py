@@ -28,17 +28,12 @@ import numpy as np
 import torch
 
 from simdiff.errors import ConfigError, InvalidEnvironmentError, MissingAssetError
+from simdiff.model_registry import DEFAULT_MODEL, MODEL_FILE, MODELS_DIR, available_models  # noqa: F401 (API)
 from simdiff.motion_value import Motion
 from simdiff.skeleton import FPS, MAX_FRAMES
 
 log = logging.getLogger(__name__)
 
-#: Folder of the bundled checkpoints, one sub-folder per model.
-MODELS_DIR = Path(__file__).resolve().parent / "assets" / "models"
-#: The model ``model=None`` means.
-DEFAULT_MODEL = "simdiff-small"
-#: File name of the checkpoint inside a model folder (its config JSON is ``model.json``).
-MODEL_FILE = "model.pt"
 DEFAULT_SECONDS = 6.0  # MDM's default motion length
 
 
@@ -75,14 +70,6 @@ class LoadedModel:
                 self._text_encoder = load_text_encoder(self.checkpoint.text_encoder, self.text_encoder_path,
                                                        self.tokenizer_path)
             return self._text_encoder
-
-
-def available_models(models_dir: str | os.PathLike | None = None) -> dict[str, Path]:
-    """Model names -> checkpoint files (``<models_dir>/<name>/model.pt``), sorted by name."""
-    root = Path(models_dir) if models_dir is not None else MODELS_DIR
-    if not root.is_dir():
-        return {}
-    return {d.name: d / MODEL_FILE for d in sorted(root.iterdir()) if (d / MODEL_FILE).is_file()}
 
 
 def _resolve(name_or_path: str | os.PathLike | None) -> tuple[str, Path]:

@@ -130,16 +130,9 @@ def resolve_model(model: str | None, models_dir: Path | None = None) -> str | Pa
     """A request's model name -> what ``load_model`` takes; the name is looked up, never used as a path."""
     if model is None:
         return None
-    from simdiff import generation
-    from simdiff.errors import ConfigError
+    from simdiff.model_registry import find_model
 
-    available = generation.available_models()  # the bundled ones, then --models DIR (which wins a clash)
-    if models_dir is not None:
-        available.update(generation.available_models(models_dir))
-    if model not in available:
-        where = "the bundled models" + (f" and {models_dir}" if models_dir else "")
-        raise ConfigError(f"request.model: unknown model {model!r}; {where} offer: {', '.join(sorted(available)) or 'none'}")
-    return available[model]
+    return find_model(model, models_dir)  # the bundled ones, then --models DIR (which wins a clash)
 
 
 def run(request: Request, out_dir: Path, progress: Progress | None = None, *,

@@ -72,7 +72,7 @@ def main(argv: Sequence[str] | None = None, run_job: RunJob | None = None) -> in
     if run_job is None:
         run_job = _production_job(args.models, args.warm)
     settings = Settings(root=args.dir, workers=args.workers, poll=args.poll, settle=args.settle, stale=args.stale,
-                        rescan=args.rescan, grace=args.grace, host_id=args.host_id)
+                        rescan=args.rescan, grace=args.grace, host_id=args.host_id, models_dir=args.models)
     daemon = Daemon(settings, run_job)
     signals = {"count": 0}
 

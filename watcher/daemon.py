@@ -28,6 +28,7 @@ from watchdog.observers import Observer
 from watchdog.observers.polling import PollingObserver
 
 from simdiff.atomic_file import write_bytes_atomic, write_json_atomic
+from simdiff.model_registry import offered_models
 from simdiff.pipeline import Progress, Request, write_result
 from watcher import claims
 from watcher.claims import MAX_ATTEMPTS, Claim, Token
@@ -58,6 +59,7 @@ class Settings:
     grace: float = 10.0  # on shutdown, running jobs may finish this long before they are requeued
     poll_interval: float = 1.0
     host_id: str | None = None
+    models_dir: Path | None = None  # --models DIR: a request may name its models besides the bundled ones
 
     def __post_init__(self) -> None:
         if self.workers < 1:
@@ -298,7 +300,7 @@ class Daemon:
         except OSError as exc:
             p.parse_error = f"cannot read: {exc}"
             return
-        p.valid = not validate(obj)
+        p.valid = not validate(obj, self._models())
 
     def _claim(self, name: str, holds_worker: bool) -> None:
         job_id = job_id_of(name)
@@ -344,7 +346,11 @@ class Daemon:
             data = _read_request(claim.request)
         except OSError as exc:
             raise RequestError(f"cannot read the request: {exc}", stage="read") from None
-        return parse_request(data, claim.job_id)
+        return parse_request(data, claim.job_id, self._models())
+
+    def _models(self) -> dict[str, Path]:
+        """The models a request may name, listed afresh (a model added to --models DIR is accepted at once)."""
+        return offered_models(self.settings.models_dir)
 
     def _refuse_special(self, name: str, st: os.stat_result) -> None:
         """Symlinks, folders, FIFOs... are never read or followed: moved to failed/ as they are."""

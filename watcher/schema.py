@@ -11,11 +11,12 @@ import functools
 import json
 import re
 from importlib import resources
-from typing import Any
+from typing import Any, Mapping
 
 import jsonschema
 
 from simdiff.errors import ConfigError
+from simdiff.model_registry import unknown_model_message
 from simdiff.pipeline import Request
 from simdiff.skeleton import FPS
 
@@ -109,19 +110,27 @@ def _message(error: jsonschema.ValidationError) -> str:
     return error.message
 
 
-def validate(obj: Any) -> list[dict[str, str]]:
-    """Every schema error of a decoded request, sorted by JSON path (empty when valid)."""
+def validate(obj: Any, models: Mapping[str, Any] | None = None) -> list[dict[str, str]]:
+    """Every schema error of a decoded request, sorted by JSON path (empty when valid).
+
+    models: the models this consumer offers (name -> checkpoint, ``simdiff.model_registry.offered_models``); a
+    request naming another is refused here, when it is accepted, not when its job runs. None: not checked.
+    """
     if not isinstance(obj, dict):
         return [{"path": "$", "message": f"a request is a JSON object, got {type(obj).__name__}"}]
     errors = [{"path": _path(e), "message": _message(e)} for e in _validator().iter_errors(obj)]
     if obj.get("export_simulated") and obj.get("verify") is False:
         errors.append({"path": "$.export_simulated", "message": "export_simulated needs verify: true"})
+    model = obj.get("model")
+    if models is not None and isinstance(model, str) and NAME_RE.match(model) and model not in models:
+        errors.append({"path": "$.model", "message": unknown_model_message(model, models)})
     return sorted(errors, key=lambda e: e["path"])
 
 
-def build_request(obj: dict[str, Any], job_id: str) -> Request:
-    """A validated request dict -> ``Request`` with defaults filled; ``name`` defaults to the job id."""
-    errors = validate(obj)
+def build_request(obj: dict[str, Any], job_id: str, models: Mapping[str, Any] | None = None) -> Request:
+    """A validated request dict -> ``Request`` with defaults filled; ``name`` defaults to the job id.
+    ``models``: as in :func:`validate`."""
+    errors = validate(obj, models)
     if isinstance(obj, dict) and "name" not in obj and not NAME_RE.match(job_id):
         errors.append({"path": "$.name", "message": f"no name given and the job id {job_id!r} is not a valid name "
                        "(1-64 of A-Z a-z 0-9 . _ -, no leading dot, no '..'); add a name or rename the file"})
@@ -139,6 +148,7 @@ def build_request(obj: dict[str, Any], job_id: str) -> Request:
     )
 
 
-def parse_request(data: bytes, job_id: str) -> Request:
-    """Request bytes -> ``Request``; ``ParseError`` when not JSON, ``RequestError`` listing every schema error."""
-    return build_request(parse_json(data), job_id)
+def parse_request(data: bytes, job_id: str, models: Mapping[str, Any] | None = None) -> Request:
+    """Request bytes -> ``Request``; ``ParseError`` when not JSON, ``RequestError`` listing every schema error
+    (with ``models``, a model name that is not among them too)."""
+    return build_request(parse_json(data), job_id, models)

@@ -131,13 +131,14 @@ def overrides(args: argparse.Namespace) -> dict[str, Any]:
 def run_job(job: Job, out_root: Path, models_dir: Path | None, progress) -> None:
     """Validate, run and commit one job into ``out_root/<id>/`` (a hidden partial folder renamed at the end)."""
     from simdiff import pipeline
+    from simdiff.model_registry import offered_models
     from watcher.schema import RequestError, build_request
 
     start = time.perf_counter()
     try:
         if job.error:
             raise RequestError(job.error, stage="parse")
-        request = build_request(job.obj, job.job_id)
+        request = build_request(job.obj, job.job_id, offered_models(models_dir))
         final = out_root / job.job_id
         if final.exists() and not request.overwrite:
             raise RequestError(f"{final} already exists; pass --overwrite (or \"overwrite\": true) to replace it",

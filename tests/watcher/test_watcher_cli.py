@@ -39,3 +39,14 @@ def test_export_rejects_a_bad_wind_flag(capsys):
     with pytest.raises(SystemExit) as info:
         export_cli.main(["--prompt", "walk", "--wind", "3"])
     assert info.value.code == 2 and "WX,WY" in capsys.readouterr().err
+
+
+def test_export_refuses_an_unknown_model_before_running(tmp_path, capsys):
+    models = tmp_path / "models"
+    (models / "user-model").mkdir(parents=True)
+    (models / "user-model" / "model.pt").write_bytes(b"not loaded: the request fails before the job runs")
+    out = tmp_path / "out"
+    assert export_cli.main(["--prompt", "walk", "--model", "nope", "--models", str(models), "--out", str(out)]) == 1
+    text = capsys.readouterr().out
+    assert "$.model: unknown model 'nope'; available: " in text and "user-model" in text
+    assert not any(out.iterdir())  # nothing started, not even a partial folder

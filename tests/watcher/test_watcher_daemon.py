@@ -273,3 +273,37 @@ def test_crash_after_commit_is_cleaned_up_not_rerun(run_daemon, tmp_path: Path):
     wait_for(lambda: listing(d.root / "processing") == [], 10, "both dead claims to be cleaned up")
     assert ledger(tmp_path) == []  # nothing ran again
     assert listing(d.root / "done") == ["late"] and listing(d.root / "failed") == []
+
+
+def test_unknown_model_is_refused_when_accepted_and_user_models_are_accepted(run_daemon, tmp_path: Path):
+    """The model a request names is checked against the bundled models and --models DIR before it is queued: an
+    unknown name fails at once (stage schema, the request kept byte for byte), as other invalid requests do."""
+    models = tmp_path / "models"
+    (models / "user-model").mkdir(parents=True)
+    (models / "user-model" / "model.pt").write_bytes(b"a user's checkpoint (only its existence matters here)")
+    (models / "half-copied").mkdir()  # a folder without model.pt offers no model
+    ran: list[str] = []
+
+    def job(request, out_dir, progress):
+        ran.append(request.name)
+        return mocap_job(request, out_dir, progress)
+
+    d = run_daemon(job=job, settle=30, models_dir=models)
+    body = json.dumps({"prompt": "walk", "frames": 20, "model": "nope"}).encode()
+    drop(d.root, "unknown.json", body)
+    drop(d.root, "half.json", {"prompt": "walk", "frames": 20, "model": "half-copied"})
+    drop(d.root, "user.json", {"prompt": "walk", "frames": 20, "model": "user-model"})
+    drop(d.root, "plain.json", {"prompt": "walk", "frames": 20})
+    err = wait_for(lambda: failed(d.root, "unknown"), 5, "the unknown model to be refused (no settle wait)")
+    assert (err["stage"], err["type"]) == ("schema", "RequestError")
+    [e] = err["errors"]
+    assert e["path"] == "$.model" and "'nope'" in e["message"]
+    assert "user-model" in e["message"] and "simdiff-small" in e["message"] and "half-copied" not in e["message"]
+    assert (d.root / "failed" / "unknown.json").read_bytes() == body
+    assert failed(d.root, "half")["errors"][0]["path"] == "$.model"
+    wait_for(lambda: done(d.root, "user") and done(d.root, "plain"), 15, "the valid jobs done")
+    assert sorted(ran) == ["plain", "user"]  # the refused ones never reached the job
+    (models / "half-copied" / "model.pt").write_bytes(b"copy finished")
+    drop(d.root, "half.json", {"prompt": "walk", "frames": 20, "model": "half-copied"})
+    wait_for(lambda: done(d.root, "half"), 15, "the model added to --models DIR to be accepted")
+    assert failed(d.root, "half") is None and listing(d.root / "processing") == []

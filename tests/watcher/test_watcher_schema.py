@@ -146,3 +146,45 @@ def test_docs_list_every_field_with_its_default():
             shown = str(default).lower() if isinstance(default, bool) else f"{default:g}" if isinstance(
                 default, float) else str(default)
             assert shown in rows[field], (field, shown, rows[field])
+
+
+def test_a_model_not_offered_is_refused_with_the_names_that_are():
+    offered = {"simdiff-small": Path("a/model.pt"), "user-model": Path("b/model.pt")}
+    ok = parse_request(b'{"prompt": "walk", "model": "user-model"}', "x", models=offered)
+    assert ok.model == "user-model"
+    assert parse_request(b'{"prompt": "walk"}', "x", models={}).model is None  # null = the bundled default
+    with pytest.raises(RequestError) as info:
+        parse_request(b'{"prompt": "walk", "model": "simdiff-tiny", "gravity": 3}', "x", models=offered)
+    errors = info.value.errors
+    assert [e["path"] for e in errors] == ["$.gravity", "$.model"]  # reported with the other errors, at once
+    assert errors[1]["message"] == "unknown model 'simdiff-tiny'; available: simdiff-small, user-model"
+    assert "$.model: unknown model 'simdiff-tiny'" in str(info.value)
+    with pytest.raises(RequestError) as info:  # a path-like model stays a pattern error only (never looked up)
+        parse_request(b'{"prompt": "walk", "model": "../x"}', "x", models=offered)
+    [error] = info.value.errors
+    assert error["path"] == "$.model" and "never a path" in error["message"]
+
+
+def test_checking_the_model_stays_torch_free(tmp_path):
+    """The daemon lists the models it offers without importing torch or the model code."""
+    import subprocess
+    import sys
+
+    (tmp_path / "user-model").mkdir()
+    (tmp_path / "user-model" / "model.pt").write_bytes(b"x")
+    code = ("import sys, json\n"
+            "from watcher.schema import RequestError, parse_request\n"
+            "from simdiff.model_registry import offered_models\n"
+            f"offered = offered_models({str(tmp_path)!r})\n"
+            "assert parse_request(b'{\"prompt\": \"walk\", \"model\": \"user-model\"}', 'a', offered).model\n"
+            "try:\n"
+            "    parse_request(b'{\"prompt\": \"walk\", \"model\": \"nope\"}', 'b', offered)\n"
+            "except RequestError as exc:\n"
+            "    print(json.dumps(exc.errors))\n"
+            "bad = sorted(m for m in sys.modules if m.split('.')[0] == 'torch' or m == 'simdiff.generation' "
+            "or m.startswith('simdiff.model.') or m == 'simdiff.model')\n"
+            "sys.exit(f'imported {bad}' if bad else 0)\n")
+    proc = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True)
+    assert proc.returncode == 0, proc.stdout + proc.stderr
+    [error] = json.loads(proc.stdout)
+    assert error["path"] == "$.model" and "user-model" in error["message"] and "simdiff-small" in error["message"]
