@@ -1,7 +1,7 @@
 """Sampling cost: SimDiff (backbone + Sim Encoder + 16 Motion Adapters) against the MDM backbone alone.
 
 ``python -m bench sampling [--repeats R] [--ddpm-steps N] [--threads K] [--sizes official,bundled]
-[--physdiff-clip JOINTS.npy] [--no-memory]``
+[--physdiff-clip JOINTS.npy] [--no-memory] [--unfolded]``
 
 One CFG sampling step is one forward on a doubled batch (196 frames, batch 1 -> 2) plus the sampler update. For
 each size (official MDM d512 x 8 layers; the bundled model's size) and precision (fp32; bf16 autocast), the
@@ -23,6 +23,11 @@ With ``--physdiff-clip JOINTS.npy`` it also prices PhysDiff, the paper's baselin
 sampling time plus its 4 projections (End4/Space1 for DDIM-50, [60, 40, 20, 0] for DDPM-1000), each timed as one
 :func:`simdiff.physics.project` of that real clip (up to 196 frames) per mode. Projecting an untrained network's
 x0 would time a simulator chasing noise, so the clip stands in for the predicted motion.
+
+With ``--unfolded`` a third chain runs in the same lockstep: SimDiff with its adapters computed term by term,
+``h + alpha * W_up SiLU(W_down(h + e_sim W_sim))`` (``unfolded_forward``, e_sim W_sim still once per chain), as
+the model computed them before W_down (e_sim W_sim) and alpha were folded into per-chain constants; its per-step
+ratio to the backbone is the "before" beside the folded model's "after".
 """
 from __future__ import annotations
 
@@ -37,6 +42,7 @@ import torch
 
 from simdiff.diffusion import Sampler, make_sampler, sample
 from simdiff.model import AdapterConfig, BackboneConfig, CFGDenoiser, SimDiffModel
+from simdiff.model.simdiff_model import unfolded_forward
 
 FRAMES = 196
 GUIDANCE = 2.5
@@ -66,10 +72,26 @@ def _configs(sizes: list[str]) -> dict[str, tuple[BackboneConfig, AdapterConfig,
     return out
 
 
+def _unfolded(denoiser: CFGDenoiser, phi: torch.Tensor):
+    """``denoiser``'s CFG step with the adapters computed term by term (``unfolded_forward``)."""
+    model, batch = denoiser.model, phi.shape[0]
+    with torch.no_grad():
+        projections = model.adapters.sim_projections(torch.cat((phi, phi)))
+
+    def step(x_t: torch.Tensor, t: torch.Tensor) -> torch.Tensor:
+        out = unfolded_forward(model, torch.cat((x_t, x_t)), torch.cat((t, t)), denoiser.text_emb,
+                               sim_projections=projections, alpha=denoiser.alpha, text_drop=denoiser.text_drop)
+        cond, uncond = out[:batch], out[batch:]
+        return uncond + denoiser.guidance * (cond - uncond)
+
+    return step
+
+
 def _denoisers(backbone: BackboneConfig, adapters: AdapterConfig, state: dict | None,
-               only: str | None = None) -> dict[str, CFGDenoiser]:
+               only: str | None = None, unfolded: bool = False) -> dict[str, CFGDenoiser]:
     """CFG denoisers for the backbone alone (a model with no Sim Encoder or adapters, not even in memory) and for
-    SimDiff, sharing the backbone weights. ``only`` builds just one of them (for the memory probe)."""
+    SimDiff, sharing the backbone weights. ``only`` builds just one of them (for the memory probe); ``unfolded``
+    adds SimDiff computed term by term (same weights)."""
     torch.manual_seed(0)
     with_sim = only in (None, "simdiff")
     model = SimDiffModel(backbone, adapters if with_sim else None)
@@ -90,6 +112,8 @@ def _denoisers(backbone: BackboneConfig, adapters: AdapterConfig, state: dict | 
     if with_sim:
         phi = torch.tensor([[-1.62, 3.0, 0.0]])
         out["simdiff"] = CFGDenoiser(model.eval(), text, phi=phi, alpha=1.0, guidance=GUIDANCE)
+        if unfolded:
+            out["simdiff-unfolded"] = _unfolded(out["simdiff"], phi)
     return out
 
 
@@ -116,8 +140,8 @@ def _lockstep(denoisers: dict[str, CFGDenoiser], sampler: Sampler, shape, precis
     return times
 
 
-def _step_ratio(times: list[dict[str, list[float]]]) -> float:
-    return statistics.median(s / b for run in times for s, b in zip(run["simdiff"], run["backbone"]))
+def _step_ratio(times: list[dict[str, list[float]]], variant: str = "simdiff", base: str = "backbone") -> float:
+    return statistics.median(s / b for run in times for s, b in zip(run[variant], run[base]))
 
 
 def _peak_rss_child(backbone: dict, adapters: dict, variant: str, precision: str, threads: int, queue) -> None:
@@ -183,6 +207,8 @@ def run(argv: list[str]) -> str:
     parser.add_argument("--sizes", default="official,bundled", help="comma list of official, bundled")
     parser.add_argument("--no-memory", action="store_true", help="skip the peak-RSS subprocesses")
     parser.add_argument("--physdiff-clip", help="a (T, 22, 3) joints .npy: also price PhysDiff's projections on it")
+    parser.add_argument("--unfolded", action="store_true",
+                        help="also time SimDiff with its adapters unfolded (term by term), in the same lockstep")
     args = parser.parse_args(argv)
     torch.set_num_threads(args.threads)
     configs = _configs([s.strip() for s in args.sizes.split(",")])
@@ -194,13 +220,16 @@ def run(argv: list[str]) -> str:
     for size, (backbone, adapters, state, source) in configs.items():
         notes.append(f"- {size}: d{backbone.latent_dim}, {backbone.num_layers} layers, ff {backbone.ff_size}, "
                      f"text {backbone.text_encoder} ({backbone.text_dim}-d); {source}")
-        denoisers = _denoisers(backbone, adapters, state)
+        denoisers = _denoisers(backbone, adapters, state, unfolded=args.unfolded)
         shape = _shape(backbone)
         for precision in ("fp32", "bf16"):
             _lockstep(denoisers, ddim50, shape, precision, steps=3)  # warm-up: oneDNN kernel choice, autocast
             ddim = [_lockstep(denoisers, ddim50, shape, precision) for _ in range(args.repeats)]
             ddpm = _lockstep(denoisers, ddpm1000, shape, precision, steps=args.ddpm_steps)
             ratios[(size, precision)] = _step_ratio(ddim + [ddpm])
+            if args.unfolded:
+                ratios[(size, precision, "unfolded")] = _step_ratio(ddim + [ddpm], "simdiff-unfolded")
+                ratios[(size, precision, "fold")] = _step_ratio(ddim + [ddpm], "simdiff", "simdiff-unfolded")
             for variant in denoisers:
                 sample_s = statistics.median(sum(run[variant]) for run in ddim)
                 step_s = statistics.median(t for run in ddim + [ddpm] for t in run[variant])
@@ -209,10 +238,11 @@ def run(argv: list[str]) -> str:
             print(f"sampling bench: {size} {precision}: ms/step " + ", ".join(
                 f"{v} {1000 * per_step[(size, precision, v)]:.1f}" for v in denoisers), file=sys.stderr, flush=True)
             if not args.no_memory:
-                for variant in denoisers:
+                for variant in ("backbone", "simdiff"):
                     memory_rows.append((size, precision, variant,
                                         _peak_rss_mib(backbone, adapters, variant, precision, args.threads)))
-        for variant, denoiser in denoisers.items():
+        for variant in ("backbone", "simdiff"):
+            denoiser = denoisers[variant]
             ref, low = (sample(denoiser, shape, ddim50, torch.Generator().manual_seed(0), precision=p)
                         for p in ("fp32", "bf16"))
             rel = float((low - ref).pow(2).mean().sqrt() / ref.pow(2).mean().sqrt())
@@ -228,6 +258,11 @@ def run(argv: list[str]) -> str:
         if variant == "simdiff":
             lines.append(f"| {size} | {precision} | **SimDiff / backbone per step** | "
                          f"**{ratios[(size, precision)]:.3f}x** | | |")
+        if variant == "simdiff-unfolded":
+            lines.append(f"| {size} | {precision} | **SimDiff unfolded / backbone per step** | "
+                         f"**{ratios[(size, precision, 'unfolded')]:.3f}x** | | |")
+            lines.append(f"| {size} | {precision} | SimDiff folded / unfolded per step | "
+                         f"{ratios[(size, precision, 'fold')]:.3f}x | | |")
     lines += ["", "DDPM-1000 s/sample = 1000 x the median step (a full chain was not run).", "",
               "| size | model | bf16 speed-up per step (fp32 / bf16) |", "|---|---|---|"]
     for size in configs:

@@ -5,9 +5,18 @@ Environments" and appendix "Architecture Details").
     s     = e_sim W_sim                                       once per sample and adapter ([B, d], not per frame)
     h'    = h + alpha * W_up SiLU(W_down(h + s))              per token
 
-W_up (weight and bias) starts at zero, so a fresh SimDiff model computes exactly its backbone's function.
+W_down is linear, so W_down(h + s) + b_down = W_down h + c with c = W_down s + b_down, one [B, r] bias per sample;
+alpha scales W_up and b_up alike. Both constants depend only on phi and alpha, so :meth:`MotionAdapters.sim_context`
+folds them once (``CFGDenoiser``: once per sampling chain) and each token then costs
+``h + (alpha W_up) SiLU(W_down h + c) + alpha b_up``: the same function up to float rounding, without the
+per-token ``h + s`` and ``alpha *`` passes over [S, B, d]. The parameters (and state-dict keys) are unchanged.
+
+W_up (weight and bias) starts at zero, so a fresh SimDiff model computes exactly its backbone's function (the
+folded W_up is alpha * 0 = 0 as well).
 """
 from __future__ import annotations
+
+import dataclasses
 
 import torch
 import torch.nn.functional as F
@@ -54,8 +63,28 @@ class SimEncoder(nn.Module):
         return self.proj(self.embed(phi))
 
 
+@dataclasses.dataclass(frozen=True)
+class FoldedAdapter:
+    """One adapter's constants for a batch of phi and one alpha: ``down_bias`` [1, B, r] = W_down s + b_down,
+    ``up_weight`` = alpha W_up, ``up_bias`` = alpha b_up."""
+
+    down_bias: torch.Tensor
+    up_weight: torch.Tensor
+    up_bias: torch.Tensor
+
+
+@dataclasses.dataclass(frozen=True)
+class SimContext:
+    """Every adapter's :class:`FoldedAdapter` ([layer][site]), folded for ``alpha``; depends only on phi and alpha,
+    so a sampler computes it once for all its diffusion steps."""
+
+    alpha: float
+    layers: tuple[dict[str, FoldedAdapter], ...]
+
+
 class MotionAdapter(nn.Module):
-    """One bottleneck adapter: ``delta(h, s) = W_up SiLU(W_down(h + s))``; the caller adds ``alpha * delta``."""
+    """One bottleneck adapter: ``delta(h, s) = W_up SiLU(W_down(h + s))``; the model adds ``alpha * delta``,
+    computed as :meth:`scaled_delta` with the per-sample constants folded (:meth:`fold`)."""
 
     def __init__(self, latent_dim: int, bottleneck: int, sim_dim: int) -> None:
         super().__init__()
@@ -70,7 +99,18 @@ class MotionAdapter(nn.Module):
         return self.sim(e_sim).unsqueeze(0)
 
     def delta(self, h: torch.Tensor, sim_proj: torch.Tensor) -> torch.Tensor:  # h [S, B, d]
+        """The paper's formula term by term (the reference :meth:`scaled_delta` is tested and timed against)."""
         return self.up(F.silu(self.down(h + sim_proj)))
+
+    def fold(self, sim_proj: torch.Tensor, alpha: float) -> FoldedAdapter:
+        """The constants of :meth:`scaled_delta` for ``sim_proj`` [1, B, d] (:meth:`project_sim`) and ``alpha``."""
+        return FoldedAdapter(self.down(sim_proj), alpha * self.up.weight, alpha * self.up.bias)
+
+    def scaled_delta(self, h: torch.Tensor, folded: FoldedAdapter) -> torch.Tensor:  # h [S, B, d]
+        """``alpha * delta(h, s)``, up to float rounding, with W_down s and alpha folded into constants."""
+        z = F.linear(h, self.down.weight)
+        # under autocast z is bf16: add the fp32 bias in z's dtype, as the unfolded Linear adds its bias
+        return F.linear(F.silu(z + folded.down_bias.to(z.dtype)), folded.up_weight, folded.up_bias)
 
 
 class MotionAdapters(nn.Module):
@@ -91,10 +131,14 @@ class MotionAdapters(nn.Module):
     def num_adapters(self) -> int:
         return len(self.layers) * len(ADAPTER_SITES)
 
-    def sim_context(self, phi: torch.Tensor) -> list[dict[str, torch.Tensor]]:
-        """Every adapter's ``e_sim W_sim`` for a batch of simulator parameters: [layer][site] -> [1, B, d].
-
-        Depends only on phi, so a sampler can compute it once for all its diffusion steps.
-        """
+    def sim_projections(self, phi: torch.Tensor) -> list[dict[str, torch.Tensor]]:
+        """Every adapter's ``e_sim W_sim`` for a batch of simulator parameters: [layer][site] -> [1, B, d]."""
         e_sim = self.sim_encoder(phi)
         return [{site: adapter.project_sim(e_sim) for site, adapter in layer.items()} for layer in self.layers]
+
+    def sim_context(self, phi: torch.Tensor, alpha: float) -> SimContext:
+        """Every adapter's folded constants for a batch of simulator parameters and an adapter scale."""
+        projections = self.sim_projections(phi)
+        return SimContext(float(alpha), tuple(
+            {site: adapter.fold(projections[i][site], alpha) for site, adapter in layer.items()}
+            for i, layer in enumerate(self.layers)))

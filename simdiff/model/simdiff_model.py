@@ -11,11 +11,9 @@ import torch
 from torch import nn
 
 from simdiff.errors import ConfigError
-from simdiff.model.adapters import MotionAdapters
+from simdiff.model.adapters import MotionAdapters, SimContext
 from simdiff.model.backbone import MDMBackbone
 from simdiff.model.config import AdapterConfig, BackboneConfig, check_alpha
-
-SimContext = Sequence[dict[str, torch.Tensor]]
 
 
 class SimDiffModel(nn.Module):
@@ -51,10 +49,11 @@ class SimDiffModel(nn.Module):
             raise ConfigError("model: has no Sim Encoder / Motion Adapters (its checkpoint has no adapter config)")
         return list(self.adapters.parameters())
 
-    def sim_context(self, phi: torch.Tensor) -> SimContext:
+    def sim_context(self, phi: torch.Tensor, alpha: float | None = None) -> SimContext:
+        """The adapters' constants for ``phi`` and ``alpha`` (None = the default), folded once for many forwards."""
         if self.adapters is None:
             raise ConfigError("phi: this model has no Sim Encoder (a backbone-only checkpoint); pass phi=None")
-        return self.adapters.sim_context(phi)
+        return self.adapters.sim_context(phi, self.default_alpha if alpha is None else check_alpha(alpha))
 
     def forward(self, x: torch.Tensor, timesteps: torch.Tensor, text_emb: torch.Tensor, *,
                 phi: torch.Tensor | None = None, alpha: float | None = None,
@@ -63,27 +62,47 @@ class SimDiffModel(nn.Module):
         """x [B, J, F, T], timesteps [B] long, text_emb [B, D] -> x0 [B, J, F, T].
 
         phi: simulator parameters for the Sim Encoder ([B, 3] float, or [B] long for the categorical one), or a
-        precomputed ``sim_context`` (see :meth:`sim_context`). alpha: adapter scale; None = the checkpoint's
-        default; 0 = the backbone alone, bit for bit. No phi also means the backbone alone (no physics condition).
+        precomputed ``sim_context`` (see :meth:`sim_context`, folded for this alpha). alpha: adapter scale; None =
+        the checkpoint's default; 0 = the backbone alone, bit for bit. No phi also means the backbone alone (no
+        physics condition).
         """
         alpha = self.default_alpha if alpha is None else check_alpha(alpha)
         if self.adapters is None and (phi is not None or sim_context is not None):
             raise ConfigError("phi: this model has no Sim Encoder (a backbone-only checkpoint); pass phi=None")
         if self.adapters is None or alpha == 0.0 or (phi is None and sim_context is None):
             return self.backbone(x, timesteps, text_emb, text_drop=text_drop, frame_mask=frame_mask)
-        ctx = sim_context if sim_context is not None else self.adapters.sim_context(phi)  # type: ignore[arg-type]
-        adapters = self.adapters.layers
+        ctx = sim_context if sim_context is not None else self.adapters.sim_context(phi, alpha)  # type: ignore
+        if ctx.alpha != alpha:
+            raise ConfigError(f"alpha: the sim_context was folded for alpha {ctx.alpha}, the call asks for {alpha}")
+        adapters, folded = self.adapters.layers, ctx.layers
 
         if self.adapters.config.placement == "after":
             def after(h: torch.Tensor, index: int, site: str) -> torch.Tensor:
-                return h + alpha * adapters[index][site].delta(h, ctx[index][site])
+                return h + adapters[index][site].scaled_delta(h, folded[index][site])
 
             return self.backbone(x, timesteps, text_emb, text_drop=text_drop, frame_mask=frame_mask, after=after)
 
         def parallel(h: torch.Tensor, index: int, site: str) -> torch.Tensor:
-            return alpha * adapters[index][site].delta(h, ctx[index][site])
+            return adapters[index][site].scaled_delta(h, folded[index][site])
 
         return self.backbone(x, timesteps, text_emb, text_drop=text_drop, frame_mask=frame_mask, parallel=parallel)
+
+
+def unfolded_forward(model: SimDiffModel, x: torch.Tensor, timesteps: torch.Tensor, text_emb: torch.Tensor, *,
+                     sim_projections: Sequence[dict[str, torch.Tensor]], alpha: float,
+                     text_drop: torch.Tensor | None = None, frame_mask: torch.Tensor | None = None) -> torch.Tensor:
+    """``model.forward`` with the adapters computed term by term, ``h + alpha * W_up SiLU(W_down(h + e_sim W_sim))``
+    (``sim_projections``: :meth:`MotionAdapters.sim_projections`): the reference the folded forward is tested and
+    timed against (``python -m bench sampling --unfolded``)."""
+    adapters = model.adapters.layers
+
+    def delta(h: torch.Tensor, index: int, site: str) -> torch.Tensor:
+        return alpha * adapters[index][site].delta(h, sim_projections[index][site])
+
+    if model.adapters.config.placement == "after":
+        return model.backbone(x, timesteps, text_emb, text_drop=text_drop, frame_mask=frame_mask,
+                              after=lambda h, index, site: h + delta(h, index, site))
+    return model.backbone(x, timesteps, text_emb, text_drop=text_drop, frame_mask=frame_mask, parallel=delta)
 
 
 class CFGDenoiser:
@@ -91,7 +110,8 @@ class CFGDenoiser:
 
     One forward on a doubled batch: the first half conditioned on the text, the second on the null (zero) text;
     both halves carry the same simulator parameters, so the adapters are active in both passes (as the paper
-    requires). ``e_sim W_sim`` is computed once here, not at every step. out = uncond + s * (cond - uncond).
+    requires). The adapters' per-sample constants (``e_sim W_sim`` folded through W_down, alpha through W_up) are
+    computed once here, not at every step. out = uncond + s * (cond - uncond).
     """
 
     def __init__(self, model: SimDiffModel, text_emb: torch.Tensor, *, phi: torch.Tensor | None = None,
@@ -113,7 +133,7 @@ class CFGDenoiser:
         self.sim_context = None
         if phi is not None and model.adapters is not None and self.alpha != 0.0:
             with torch.no_grad():
-                self.sim_context = model.sim_context(torch.cat((phi, phi)) if guided else phi)
+                self.sim_context = model.sim_context(torch.cat((phi, phi)) if guided else phi, self.alpha)
         elif phi is not None and model.adapters is None:
             raise ConfigError("phi: this model has no Sim Encoder (a backbone-only checkpoint); pass phi=None")
         self.batch = batch

@@ -6,6 +6,7 @@ import torch
 
 from simdiff.errors import ConfigError
 from simdiff.model import AdapterConfig, CFGDenoiser, SimEncoder
+from simdiff.model.simdiff_model import unfolded_forward
 from tests.model.conftest import TINY, randomize_adapters, tiny_model
 
 B, FRAMES = 3, 14
@@ -115,3 +116,76 @@ def test_cfg_denoiser_batches_both_passes_into_one_forward_with_adapters_in_both
         CFGDenoiser(model, text, phi=phi, guidance=float("inf"))
     with pytest.raises(ConfigError, match="phi"):
         CFGDenoiser(tiny_model(adapters=False), text, phi=phi)
+
+
+def _rms(a: torch.Tensor) -> float:
+    return float(a.float().pow(2).mean().sqrt())
+
+
+@pytest.mark.parametrize("placement", ["after", "parallel"])
+def test_folded_adapters_match_the_unfolded_formula_in_fp32_and_bf16(placement):
+    """W_down (e_sim W_sim) folded into a per-sample bias and alpha into W_up give the paper's formula computed term
+    by term, up to float rounding; in bf16 the fold costs no accuracy against the fp32 result."""
+    model = randomize_adapters(tiny_model(placement=placement, seed=4), seed=5)
+    x, t, text, phi = inputs(4)
+    alpha = 0.7
+    with torch.no_grad():
+        projections = model.adapters.sim_projections(phi)
+        ref = unfolded_forward(model, x, t, text, sim_projections=projections, alpha=alpha)
+        folded = model(x, t, text, phi=phi, alpha=alpha)
+        backbone = model.backbone(x, t, text)
+        with torch.autocast("cpu", dtype=torch.bfloat16):
+            ref_bf16 = unfolded_forward(model, x, t, text, sim_projections=projections, alpha=alpha)
+            folded_bf16 = model(x, t, text, phi=phi, alpha=alpha)
+    effect = _rms(ref - backbone)
+    assert effect > 1e-2  # the adapters matter here, so agreeing is not trivial
+    torch.testing.assert_close(folded, ref, rtol=1e-5, atol=1e-5)  # measured: max 6e-7 against outputs ~0.6 RMS
+    # bf16 (eps 2^-8): a few units in the last place apart, and no further from fp32 than the unfolded formula is
+    torch.testing.assert_close(folded_bf16.float(), ref_bf16.float(), rtol=0.02, atol=0.03)
+    assert _rms(folded_bf16.float() - ref) < 1.5 * _rms(ref_bf16.float() - ref)
+
+
+def test_folded_gradients_match_the_unfolded_ones():
+    """Training through the fold gives the same gradients to every adapter parameter and the Sim Encoder."""
+    model = randomize_adapters(tiny_model(seed=6), seed=7)
+    model.freeze_backbone()
+    x, t, text, phi = inputs(5)
+    target = torch.zeros_like(x)
+
+    def grads(forward) -> dict[str, torch.Tensor]:
+        model.zero_grad()
+        ((forward() - target) ** 2).mean().backward()
+        return {n: p.grad.clone() for n, p in model.adapters.named_parameters()}
+
+    folded = grads(lambda: model(x, t, text, phi=phi, alpha=1.3))
+    ref = grads(lambda: unfolded_forward(model, x, t, text, sim_projections=model.adapters.sim_projections(phi),
+                                         alpha=1.3))
+    assert folded.keys() == ref.keys() and all(g.abs().max() > 0 for g in ref.values())
+    for name in ref:
+        torch.testing.assert_close(folded[name], ref[name], rtol=1e-4, atol=1e-6, msg=name)
+
+
+def test_cfg_denoiser_folds_once_per_chain_and_checks_alpha():
+    model = randomize_adapters(tiny_model(seed=8), seed=9)
+    x, t, text, phi = inputs(6)
+    calls = []
+    hooks = [layer[site].down.register_forward_hook(lambda m, i, o: calls.append(tuple(i[0].shape)))
+             for layer in model.adapters.layers for site in layer]
+    denoiser = CFGDenoiser(model, text, phi=phi, alpha=0.4, guidance=2.5)
+    folds = list(calls)
+    with torch.no_grad():
+        outs = [denoiser(x, t) for _ in range(3)]
+    for h in hooks:
+        h.remove()
+    d = TINY.latent_dim
+    assert folds == [(1, 2 * B, d)] * model.adapters.num_adapters  # W_down s: once per sample, at construction
+    assert len(calls) == len(folds)  # the steps never call the biased W_down Linear again
+    assert all(torch.equal(o, outs[0]) for o in outs)
+    with torch.no_grad():
+        projections = model.adapters.sim_projections(torch.cat((phi, phi)))
+        both = unfolded_forward(model, torch.cat((x, x)), torch.cat((t, t)), torch.cat((text, text)),
+                                sim_projections=projections, alpha=0.4, text_drop=denoiser.text_drop)
+    cond, uncond = both[:B], both[B:]
+    torch.testing.assert_close(outs[0], uncond + 2.5 * (cond - uncond), rtol=1e-5, atol=1e-5)
+    with pytest.raises(ConfigError, match="folded for alpha 0.4"):
+        model(x, t, text, alpha=0.5, sim_context=model.sim_context(phi, alpha=0.4))
