@@ -25,7 +25,7 @@ import mujoco
 import mujoco.rollout
 import numpy as np
 
-from simdiff.physics.environment import Environment
+from simdiff.physics.environment import EARTH_GRAVITY, Environment
 from simdiff.physics.humanoid import Humanoid
 from simdiff.physics.retarget import Reference
 
@@ -40,7 +40,7 @@ class CostWeights:
 
     centroid: float = 100.0
     centroid_low: float = 100.0
-    flight_low: float = 100.0  # the same, "too low" only, while the reference is airborne
+    flight: float = 100.0  # the same while the reference is airborne, against the gravity-adjusted arc
     pose: float = 100.0
     torso: float = 10.0
     heading: float = 0.0
@@ -176,6 +176,63 @@ def _noise_directions(model: mujoco.MjModel, cfg: ControllerConfig) -> np.ndarra
     return np.array(rows)
 
 
+def flight_targets(ref: Reference, gravity: float, dt: float) -> np.ndarray:
+    """(N,) height the joint centroid should have at each step: the reference's own, except in flight.
+
+    A jump recorded on Earth is ballistic under Earth's gravity. Under another gravity the same push-off (the
+    take-off velocity ``v0`` that best explains the recorded flight under Earth's gravity, by least squares, which
+    is steadier than a finite difference at the detected take-off) carries the centre of mass along
+    ``z0 + v0 tau + g tau^2 / 2``:
+    higher and longer on the Moon, lower under strong gravity. The centroid target is the recorded centroid moved
+    with that arc (the limbs keep their recorded motion about the centre of mass). Aiming at the recorded arc
+    instead made the planner push harder under strong gravity to reach it, so the apex stopped following g.
+    """
+    z = ref.joints[..., 2].mean(axis=-1).copy()
+    com = ref.com_sim[:, 2]
+    air = ~ref.stance_sim.any(axis=-1)
+    t = 0
+    while t < len(z):
+        if not air[t]:
+            t += 1
+            continue
+        start = t
+        while t < len(z) and air[t]:
+            t += 1
+        t0 = max(start - 1, 0)  # the last stance step: take-off
+        tau = (np.arange(start, t) - t0) * dt
+        rise = com[start:t] - com[t0] - 0.5 * EARTH_GRAVITY * tau ** 2
+        v0 = float(tau @ rise / (tau @ tau))
+        z[start:t] += com[t0] + v0 * tau + 0.5 * gravity * tau ** 2 - com[start:t]
+    return z
+
+
+MAX_LEAN = 0.1  # m: the most the balance target leans into the wind (beyond it a person would step)
+
+
+def _clip_norm(v: np.ndarray, cap: float) -> np.ndarray:
+    n = np.linalg.norm(v, axis=-1, keepdims=True)
+    return v * np.minimum(1.0, cap / np.maximum(n, 1e-12))
+
+
+def wind_drift(ref: Reference, force: np.ndarray, mass: float, dt: float) -> tuple[np.ndarray, np.ndarray]:
+    """(N, 2) horizontal displacement and velocity the wind adds to the reference: a free body in flight.
+
+    While both feet are off the ground nothing but the wind acts horizontally, so the body drifts by
+    ``F / m tau^2 / 2``; on landing the drift velocity is absorbed and the displacement is kept. The planner aims
+    at the shifted reference (as :func:`flight_targets` does for gravity), so it neither fights the drift back
+    nor pins the body on the recorded path. Standing, the wind is resisted by leaning (``MAX_LEAN``).
+    """
+    air = ~ref.stance_sim.any(axis=-1)
+    shift, vel = np.zeros((len(air), 2)), np.zeros((len(air), 2))
+    x, v = np.zeros(2), np.zeros(2)
+    accel = np.asarray(force, dtype=np.float64)[:2] / mass
+    for t in range(len(air)):
+        v = v + accel * dt if air[t] else np.zeros(2)
+        x = x + v * dt
+        shift[t], vel[t] = x, v
+    return shift, vel
+
+
 class Tracker:
     """Runs the MPC loop for one reference under one environment. Not thread-safe; one per projection."""
 
@@ -188,6 +245,7 @@ class Tracker:
         self.horizon = max(2, int(round(cfg.horizon / self.dt)))
         self.execute = max(1, int(round(cfg.replan / self.dt)))
         self.nominal = _nominal_controls(humanoid, self.model, ref, cfg)
+        self.centroid_z = flight_targets(ref, env.gravity, self.dt)
         self.directions = _noise_directions(self.model, cfg)  # (d, nu): noise = z @ directions, z ~ N(0, 1)
         self.sigma = np.maximum(np.sqrt((self.directions ** 2).sum(axis=0)), 1e-3)  # per-actuator noise scale
         self.knot_times = np.linspace(0.0, self.horizon - 1, cfg.knots)
@@ -202,6 +260,10 @@ class Tracker:
         self.wind = np.zeros((self.model.nbody, 6))
         self.wind[self.model.body_mass > 0, :3] = wind_force
         self.wind[0] = 0.0
+        total_wind = self.wind[:, :2].sum(axis=0)
+        self.wind_shift, self.wind_vel = wind_drift(ref, total_wind, humanoid.mass, self.dt)
+        lean = -total_wind * ref.com_sim[:, 2:3] / (humanoid.mass * abs(env.gravity))
+        self.lean = _clip_norm(lean, MAX_LEAN)
         self.use_xfrc = bool(np.any(wind_force)) or cfg.assist > 0
         self.spec = mujoco.mjtState.mjSTATE_CTRL.value
         if self.use_xfrc:
@@ -240,13 +302,15 @@ class Tracker:
         rpos = ref.joints[times]  # (S, 22, 3)
         cen, rcen = pos.mean(axis=2), rpos.mean(axis=1)
         d_cen = cen - rcen
+        d_cen[..., :2] -= self.wind_shift[times]
+        d_cen[..., 2] = cen[..., 2] - self.centroid_z[times]
         stance = ref.stance_sim[times].astype(float)  # (S, 2)
         n_st = stance.sum(axis=-1)  # (S,)
         has = n_st > 0
         cost = w.centroid * np.linalg.norm(d_cen[..., :2], axis=-1)
-        # Vertical: symmetric while the reference stands, one-sided (only "too low") while it is airborne,
-        # so lower gravity may fly higher without the planner holding the jump down.
-        cost += np.where(has, w.centroid_low * np.abs(d_cen[..., 2]), w.flight_low * np.maximum(-d_cen[..., 2], 0.0))
+        # Vertical: in flight against the arc the take-off gives under this gravity (flight_targets), so the
+        # planner reproduces the push-off, not the recorded height.
+        cost += np.where(has, w.centroid_low, w.flight) * np.abs(d_cen[..., 2])
         rel = (pos - cen[:, :, None]) - (rpos - rcen[:, None])
         cost += w.pose * np.linalg.norm(rel, axis=-1).mean(axis=-1)
         torso = pos[:, :, _TORSO[1]] - pos[:, :, _TORSO[0]]
@@ -261,13 +325,14 @@ class Tracker:
             racross /= np.linalg.norm(racross, axis=-1, keepdims=True) + 1e-9
             cost += w.heading * np.linalg.norm(across - racross, axis=-1)
         feet = pos[:, :, [10, 11], :2]  # (K, S, 2, 2)
-        rfeet = rpos[:, [10, 11], :2]
+        rfeet = rpos[:, [10, 11], :2] + self.wind_shift[times, None]
         sup = (feet * stance[None, :, :, None]).sum(axis=2) / np.maximum(n_st, 1)[None, :, None]
         rsup = (rfeet * stance[:, :, None]).sum(axis=1) / np.maximum(n_st, 1)[:, None]
         com = s[..., _COM]
-        bal = (com[..., :2] - sup) - (ref.com_sim[times, :2] - rsup)
+        bal = (com[..., :2] - sup) - (ref.com_sim[times, :2] + self.wind_shift[times] + self.lean[times] - rsup)
         cost += w.balance * np.linalg.norm(bal, axis=-1) * has
-        cost += w.com_velocity * np.linalg.norm(s[..., _COMVEL][..., :2] - ref.com_vel_sim[times, :2], axis=-1)
+        cost += w.com_velocity * np.linalg.norm(s[..., _COMVEL][..., :2] - ref.com_vel_sim[times, :2]
+                                                 - self.wind_vel[times], axis=-1)
         foot_err = np.linalg.norm(feet - rfeet, axis=-1)  # (K, S, 2)
         cost += w.stance_position * (foot_err * stance).sum(axis=-1)
         vel = s[..., _FOOTVEL].reshape(s.shape[0], len(steps), 4, 3)[..., :2]

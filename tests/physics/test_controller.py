@@ -1,0 +1,70 @@
+"""The controller's environment-aware targets: ballistic flight under the asked-for gravity, wind drift in flight."""
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from simdiff.physics.controller import flight_targets, wind_drift
+from simdiff.physics.humanoid import BodyMeasure, build_humanoid
+from simdiff.physics.retarget import fit_floor, retarget, stance_flags
+from tests.conftest import shared_path
+
+DT = 1.0 / 120.0  # Environment().timestep: 6 steps per 20 fps frame
+
+
+@pytest.fixture(scope="module")
+def jump_ref():
+    joints = np.load(shared_path("mocap", "joints22", "deepmimic_jump_joints22.npy")).astype(np.float64)
+    floor = fit_floor(joints)
+    flat = floor.flatten(joints)
+    humanoid = build_humanoid(BodyMeasure.from_joints(flat, stance_flags(flat)))
+    return retarget(humanoid, joints, floor, steps_per_frame=6), humanoid
+
+
+def _flights(ref) -> list[np.ndarray]:
+    air = ~ref.stance_sim.any(axis=-1)
+    edges = np.flatnonzero(np.diff(np.r_[0, air.astype(int), 0]))
+    return [np.arange(a, b) for a, b in zip(edges[::2], edges[1::2])]
+
+
+def test_flight_target_is_the_recorded_centroid_on_the_ground_and_ballistic_in_the_air(jump_ref):
+    ref, _ = jump_ref
+    recorded = ref.joints[..., 2].mean(axis=-1)
+    offset = recorded - ref.com_sim[:, 2]  # the limbs' own motion about the centre of mass
+    flights = _flights(ref)
+    assert flights and max(len(f) for f in flights) * DT > 0.2  # the clip has a real flight phase
+    for g in (-1.62, -9.81, -20.0):
+        z = flight_targets(ref, g, DT)
+        ground = ref.stance_sim.any(axis=-1)
+        np.testing.assert_array_equal(z[ground], recorded[ground])
+        for f in flights:
+            if len(f) >= 3:  # the centre of mass has constant second difference g dt^2: ballistic under g
+                np.testing.assert_allclose(np.diff(z[f] - offset[f], 2), g * DT ** 2, atol=1e-9)
+
+
+def test_flight_target_follows_gravity_and_matches_the_recording_on_earth(jump_ref):
+    ref, _ = jump_ref
+    recorded = ref.joints[..., 2].mean(axis=-1)
+    longest = max(_flights(ref), key=len)
+    apex = {g: flight_targets(ref, g, DT)[longest].max() for g in (-1.62, -3.71, -9.81, -15.0, -20.0)}
+    heights = list(apex.values())
+    assert all(a > b for a, b in zip(heights, heights[1:]))
+    # The mocap jump is itself (nearly) ballistic on Earth: the rebuilt arc stays within a few cm of it.
+    earth = flight_targets(ref, -9.81, DT)
+    assert np.abs(earth[longest] - recorded[longest]).max() < 0.05
+
+
+def test_wind_drifts_the_body_only_while_it_is_airborne(jump_ref):
+    ref, humanoid = jump_ref
+    shift, vel = wind_drift(ref, np.zeros(3), humanoid.mass, DT)
+    assert not shift.any() and not vel.any()
+    force = np.array([200.0, -100.0, 0.0])
+    shift, vel = wind_drift(ref, force, humanoid.mass, DT)
+    ground = ref.stance_sim.any(axis=-1)
+    assert not vel[ground].any()  # landing absorbs the drift velocity
+    first_air = _flights(ref)[0][0]
+    assert not shift[:first_air].any()
+    # Free body: tau^2 F / (2 m) per flight (Euler sums, one step of slack), displacement kept after landing.
+    expected = sum((len(f) * DT) ** 2 for f in _flights(ref)) * force[:2] / (2 * humanoid.mass)
+    np.testing.assert_allclose(shift[-1], expected, rtol=0.1)
+    assert np.sign(shift[-1]).tolist() == [1.0, -1.0]
