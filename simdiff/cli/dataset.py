@@ -37,6 +37,11 @@ def _parser() -> argparse.ArgumentParser:
     aug.add_argument("--dl2-max", type=float, default=7.0, help="keep rollouts with d_L2 <= this")
     aug.add_argument("--split", action="append", default=None, help="source split(s) to augment (default all)")
     aug.add_argument("--limit", type=int, default=None, help="augment only the first N source clips")
+    aug.add_argument("--families", default=None, metavar="A,B,...",
+                     help="only clips of these families (comma-separated; needs meta/<id>.json, as the library has)")
+    aug.add_argument("--per-family", type=int, default=None, metavar="N",
+                     help="at most N clips of each family per split (the first by id)")
+    aug.add_argument("--max-seconds", type=float, default=None, help="skip source clips longer than this")
     aug.add_argument("--seed", type=int, default=0)
     aug.add_argument("--workers", type=int, default=None, help="local processes (default: CPU count)")
     aug.add_argument("--ray", nargs="?", const="local", default=None, metavar="ADDRESS",
@@ -65,7 +70,9 @@ def main(argv: list[str] | None = None) -> int:
 
             cfg = AugmentConfig(setting=args.setting, conditions=args.conditions, mode=args.mode,
                                 dl2_space=args.dl2_space, dl2_max=args.dl2_max, seed=args.seed,
-                                splits=tuple(args.split) if args.split else None, limit=args.limit)
+                                splits=tuple(args.split) if args.split else None, limit=args.limit,
+                                families=tuple(args.families.split(",")) if args.families else None,
+                                per_family=args.per_family, max_seconds=args.max_seconds)
             summary = augment(args.src, args.out, cfg, workers=args.workers, ray_address=args.ray)
             summary = summary.to_dict()
     except SimDiffError as exc:

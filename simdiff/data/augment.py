@@ -32,6 +32,7 @@ from tqdm import tqdm
 
 from simdiff.data import folder
 from simdiff.errors import ConfigError, DatasetError, InvalidMotionError
+from simdiff.skeleton import FPS
 
 log = logging.getLogger(__name__)
 
@@ -55,6 +56,9 @@ class AugmentConfig:
     seed: int = 0
     splits: tuple[str, ...] | None = None  # source splits to augment (None: train, val, test)
     limit: int | None = None  # first N source clips only
+    families: tuple[str, ...] | None = None  # only clips of these families (meta/<id>.json "family")
+    per_family: int | None = None  # at most N clips of each family per split (first by id)
+    max_seconds: float | None = None  # skip source clips longer than this
     shard_size: int = 4  # work units per task
 
     def __post_init__(self) -> None:
@@ -71,6 +75,12 @@ class AugmentConfig:
             problems.append(f"dl2_max: expected > 0, got {self.dl2_max}")
         if self.shard_size < 1:
             problems.append(f"shard_size: expected >= 1, got {self.shard_size}")
+        if self.families is not None and not self.families:
+            problems.append("families: expected at least one family name (or None for every clip)")
+        if self.per_family is not None and self.per_family < 1:
+            problems.append(f"per_family: expected >= 1, got {self.per_family}")
+        if self.max_seconds is not None and not self.max_seconds > 0:
+            problems.append(f"max_seconds: expected > 0, got {self.max_seconds}")
         if problems:
             raise ConfigError("; ".join(problems))
 
@@ -255,14 +265,55 @@ def _summarise(records: list[dict[str, Any]], cfg: AugmentConfig, resumed: int, 
     )
 
 
-def _source_ids(src: Path, cfg: AugmentConfig) -> dict[str, list[str]]:
+def select_sources(src: Path, cfg: AugmentConfig) -> dict[str, list[str]]:
+    """The source clip ids per split that ``cfg`` augments (splits, families, per_family, max_seconds, limit)."""
+    src = Path(src)
     splits = cfg.splits or folder.SPLITS
     ids = {s: folder.read_split(src, s) for s in splits}
+    if cfg.families is not None or cfg.per_family is not None:
+        ids = {s: _by_family(src, v, cfg) for s, v in ids.items()}
+    if cfg.max_seconds is not None:
+        ids = {s: [i for i in v if _seconds(src, i) <= cfg.max_seconds] for s, v in ids.items()}
     if cfg.limit is not None:
         left = cfg.limit
         for s in splits:
             ids[s], left = ids[s][: max(left, 0)], left - len(ids[s])
     return ids
+
+
+def _by_family(src: Path, ids: list[str], cfg: AugmentConfig) -> list[str]:
+    """``ids`` restricted to ``cfg.families`` and to the first ``cfg.per_family`` clips (by id) of each."""
+    families = _families(src, ids)
+    if len(families) < len(ids):
+        missing = next(i for i in ids if i not in families)
+        raise DatasetError(f"{src / folder.META_DIR / (missing + '.json')}: missing; selecting by family needs "
+                           "each clip's meta file (the built-in library writes them)")
+    if cfg.families is not None:
+        known = set(families.values())
+        unknown = sorted(set(cfg.families) - known)
+        if unknown:
+            raise DatasetError(f"families: {', '.join(unknown)} not in {src} (it has {', '.join(sorted(known))})")
+    taken: dict[str, int] = {}
+    out = []
+    for clip_id in sorted(ids):
+        family = families[clip_id]
+        if cfg.families is not None and family not in cfg.families:
+            continue
+        if cfg.per_family is not None and taken.get(family, 0) >= cfg.per_family:
+            continue
+        taken[family] = taken.get(family, 0) + 1
+        out.append(clip_id)
+    return out
+
+
+def _seconds(src: Path, clip_id: str) -> float:
+    """Duration of a source clip from its array's shape (memory-mapped: nothing is read)."""
+    for sub in (folder.JOINTS_DIR, folder.FEATURES_DIR):
+        path = src / sub / f"{clip_id}.npy"
+        if path.is_file():
+            frames = np.load(path, mmap_mode="r").shape[0] + (1 if sub == folder.FEATURES_DIR else 0)
+            return (frames - 1) / FPS
+    raise DatasetError(f"{src}: no {folder.JOINTS_DIR}/ or {folder.FEATURES_DIR}/ file for clip {clip_id}")
 
 
 def _families(src: Path, ids: Iterable[str]) -> dict[str, str]:
@@ -294,7 +345,7 @@ def augment(src: str | Path, out: str | Path, cfg: AugmentConfig, *, workers: in
     if not (src / folder.JOINTS_DIR).is_dir() and not (src / folder.FEATURES_DIR).is_dir():
         raise DatasetError(f"{src}: needs new_joints/ or new_joint_vecs/")
     folder.load_stats_files(src)  # fail now, not in every worker
-    split_ids = _source_ids(src, cfg)
+    split_ids = select_sources(src, cfg)
     all_ids = [i for ids in split_ids.values() for i in ids]
     families = _families(src, all_ids)
     out.mkdir(parents=True, exist_ok=True)

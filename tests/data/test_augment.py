@@ -159,3 +159,26 @@ def test_a_clip_the_simulator_refuses_is_counted_not_fatal(source, tmp_path):
     assert summary.units == 2 and summary.errors == 2 and summary.kept == 0
     record = json.loads((tmp_path / "out" / "progress" / "000001.json").read_text())
     assert "corrupt source clip" in record["reason"]
+
+
+def test_sources_can_be_chosen_by_family_count_and_length(tmp_path):
+    from simdiff.data.augment import select_sources
+
+    root = tmp_path / "lib"
+    build_library(root, clips=40, seed=0, progress=False)
+    family = {i: json.loads((root / "meta" / f"{i}.json").read_text())["family"]
+              for i in (root / "train.txt").read_text().split()}
+    chosen = sorted(set(family.values()))[:2]
+    picked = select_sources(root, AugmentConfig(splits=("train",), families=tuple(chosen), per_family=1))["train"]
+    assert sorted(family[i] for i in picked) == chosen  # one clip of each chosen family, the first by id
+    assert all(i == min(j for j in family if family[j] == family[i]) for i in picked)
+    seconds = {i: (len(np.load(root / "new_joints" / f"{i}.npy")) - 1) / 20 for i in family}
+    short = select_sources(root, AugmentConfig(splits=("train",), max_seconds=4.0))["train"]
+    assert short and set(short) == {i for i in family if seconds[i] <= 4.0}
+    with pytest.raises(DatasetError, match="not_a_family not in"):
+        select_sources(root, AugmentConfig(families=("not_a_family",)))
+    (root / "meta" / f"{picked[0]}.json").unlink()
+    with pytest.raises(DatasetError, match="meta file"):
+        select_sources(root, AugmentConfig(splits=("train",), per_family=2))
+    with pytest.raises(ConfigError, match="per_family"):
+        AugmentConfig(per_family=0)
