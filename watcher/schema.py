@@ -23,7 +23,9 @@ from simdiff.skeleton import FPS
 SCHEMA_VERSION = 1
 #: A request is a few hundred bytes; anything near this is not a request.
 MAX_REQUEST_BYTES = 64 * 1024
-NAME_RE = re.compile(r"^(?!\.)(?!.*\.\.)[A-Za-z0-9._-]{1,64}$")
+# \Z, not $: Python's $ also matches before a final newline, so the schema's own pattern lets "shot\n" through
+# (ECMA validators do not); validate() re-checks names with this.
+NAME_RE = re.compile(r"(?!\.)(?!.*\.\.)[A-Za-z0-9._-]{1,64}\Z")
 
 
 class RequestError(ConfigError):
@@ -96,6 +98,11 @@ def _path(error: jsonschema.ValidationError) -> str:
     return error.json_path
 
 
+def _name_message(value: Any, key: str) -> str:
+    return (f"{value!r} is not a valid {key}: 1-64 letters, digits, '.', '_' or '-', no leading dot, no '..' "
+            "(a name, never a path)")
+
+
 def _message(error: jsonschema.ValidationError) -> str:
     if error.validator == "not" and not error.path:
         return "give seconds or frames, not both"
@@ -103,8 +110,7 @@ def _message(error: jsonschema.ValidationError) -> str:
         allowed = ", ".join(sorted(schema()["properties"]))
         return f"{error.message}; allowed fields: {allowed}"
     if error.validator == "pattern" and error.path and error.path[-1] in ("name", "model"):
-        return (f"{error.instance!r} is not a valid {error.path[-1]}: 1-64 letters, digits, '.', '_' or '-', "
-                "no leading dot, no '..' (a name, never a path)")
+        return _name_message(error.instance, error.path[-1])
     if error.validator == "pattern" and list(error.path) == ["sampler"]:
         return f"{error.instance!r} is not a sampler: expected ddim50, ddpm1000, ddim:<spec> or ddpm:<spec> (spec: step counts like 25 or 10,10,5)"
     return error.message
@@ -119,6 +125,10 @@ def validate(obj: Any, models: Mapping[str, Any] | None = None) -> list[dict[str
     if not isinstance(obj, dict):
         return [{"path": "$", "message": f"a request is a JSON object, got {type(obj).__name__}"}]
     errors = [{"path": _path(e), "message": _message(e)} for e in _validator().iter_errors(obj)]
+    for key in ("name", "model"):
+        value = obj.get(key)
+        if isinstance(value, str) and not NAME_RE.match(value) and not any(e["path"] == f"$.{key}" for e in errors):
+            errors.append({"path": f"$.{key}", "message": _name_message(value, key)})
     if obj.get("export_simulated") and obj.get("verify") is False:
         errors.append({"path": "$.export_simulated", "message": "export_simulated needs verify: true"})
     model = obj.get("model")

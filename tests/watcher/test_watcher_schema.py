@@ -50,7 +50,7 @@ def test_every_error_is_reported_at_once_with_its_json_path():
 
 @pytest.mark.parametrize("field", ["name", "model"])
 @pytest.mark.parametrize("value", ["../../etc/passwd", "/abs/path", "a/b", "..", ".hidden", "a..b", "x" * 65, "",
-                                   "nul\x00byte", "back\\slash", "~user"])
+                                   "nul\x00byte", "back\\slash", "~user", "shot\n", "shot\r\n"])
 def test_path_like_names_and_models_are_refused_not_rewritten(field, value):
     errs = errors_of({"prompt": "walk", field: value})
     assert [e["path"] for e in errs] == [f"$.{field}"]
