@@ -43,6 +43,12 @@ AUG_MODE=${AUG_MODE:-fast}
 # a tracked walk scores ~2.2, so the filter then removes only bad tracking. Still `tracked` is required.
 DL2_SPACE=${DL2_SPACE:-raw}
 AUG_LIMIT=${AUG_LIMIT:-}
+# Source selection for the augmentation (empty: every clip of the splits). The bundled model's card names the
+# values it was made with (families where gravity and wind show, a few clips each, at most 6 s).
+AUG_FAMILIES=${AUG_FAMILIES:-}       # e.g. jump_in_place,jump_forward,broad_jump,hop,skip,jumping_jacks,run,walk
+AUG_PER_FAMILY=${AUG_PER_FAMILY:-}   # e.g. 8
+AUG_MAX_SECONDS=${AUG_MAX_SECONDS:-}  # e.g. 6
+AUG_SPLITS=${AUG_SPLITS:-train,val}
 ADAPTER_STEPS=${ADAPTER_STEPS:-6000}
 ADAPTER_MAX_MINUTES=${ADAPTER_MAX_MINUTES:-120}
 export OMP_WAIT_POLICY=${OMP_WAIT_POLICY:-PASSIVE}  # spin-waiting is 5-20x slower under contention
@@ -69,8 +75,13 @@ stage backbone "$PY" -m simdiff.cli.train --data "$RUN/library" --out "$RUN/back
   --precision bf16 --threads "$THREADS" --meta '{"recipe": "examples/recipes/simdiff_small.sh", "stage": "backbone"}'
 
 aug_args=(--setting diverse --conditions "$AUG_CONDITIONS" --mode "$AUG_MODE" --dl2-space "$DL2_SPACE"
-          --split train --split val --workers "$WORKERS")
+          --workers "$WORKERS")
+IFS=, read -ra splits <<< "$AUG_SPLITS"
+for split in "${splits[@]}"; do aug_args+=(--split "$split"); done
 [[ -n "$AUG_LIMIT" ]] && aug_args+=(--limit "$AUG_LIMIT")
+[[ -n "$AUG_FAMILIES" ]] && aug_args+=(--families "$AUG_FAMILIES")
+[[ -n "$AUG_PER_FAMILY" ]] && aug_args+=(--per-family "$AUG_PER_FAMILY")
+[[ -n "$AUG_MAX_SECONDS" ]] && aug_args+=(--max-seconds "$AUG_MAX_SECONDS")
 stage augment "$PY" -m simdiff.cli.dataset augment "$RUN/library" --out "$RUN/diverse" "${aug_args[@]}"
 
 stage adapters "$PY" -m simdiff.cli.train --mode adapters --data "$RUN/diverse" --out "$RUN/adapters" --resume \
