@@ -40,7 +40,7 @@ def _parser() -> argparse.ArgumentParser:
     aug.add_argument("--families", default=None, metavar="A,B,...",
                      help="only clips of these families (comma-separated; needs meta/<id>.json, as the library has)")
     aug.add_argument("--per-family", type=int, default=None, metavar="N",
-                     help="at most N clips of each family per split (the first by id)")
+                     help="the first N clips by id of each family per split (before --max-seconds drops long ones)")
     aug.add_argument("--max-seconds", type=float, default=None, help="skip source clips longer than this")
     aug.add_argument("--seed", type=int, default=0)
     aug.add_argument("--workers", type=int, default=None, help="local processes (default: CPU count)")

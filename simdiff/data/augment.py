@@ -57,7 +57,7 @@ class AugmentConfig:
     splits: tuple[str, ...] | None = None  # source splits to augment (None: train, val, test)
     limit: int | None = None  # first N source clips only
     families: tuple[str, ...] | None = None  # only clips of these families (meta/<id>.json "family")
-    per_family: int | None = None  # at most N clips of each family per split (first by id)
+    per_family: int | None = None  # the first N clips (by id) of each family per split, before max_seconds
     max_seconds: float | None = None  # skip source clips longer than this
     shard_size: int = 4  # work units per task
 
