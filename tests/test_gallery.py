@@ -50,11 +50,13 @@ def test_page_lists_its_images_and_the_numbers_of_its_motions(gallery, tmp_path)
             "--strong-prompt", PROMPT, "--out", str(out)]
     assert gallery.main(argv) == 0
     page = (out / "README.md").read_text(encoding="utf-8")
+    loaded = load_model(None)
+    alphas = [loaded.default_alpha] + ([1.0] if loaded.default_alpha != 1.0 else [])  # no alpha-1 row at default 1
 
     # every image on the page exists and decodes; every image written is on the page
     refs = re.findall(r"\]\(([^)\s]+\.(?:gif|png))\)", page)
     written = sorted(p.name for p in out.iterdir() if p.suffix in (".gif", ".png"))
-    assert sorted(refs) == written and len(written) == 2 * 2 * 2  # (GIF + strip) x 2 settings x (row + alpha-1 row)
+    assert sorted(refs) == written and len(written) == 2 * 2 * len(alphas)  # (GIF + strip) x 2 settings x rows
     for name in refs:
         with Image.open(out / name) as image:
             image.load()
@@ -64,7 +66,6 @@ def test_page_lists_its_images_and_the_numbers_of_its_motions(gallery, tmp_path)
                 assert image.size == (gallery.STRIP_FRAMES * gallery.STRIP_SIZE, gallery.STRIP_SIZE)
 
     # the provenance a reader needs: the exact command, the model, its default alpha, the date
-    loaded = load_model(None)
     assert "python examples/make_gallery.py --prompts 'a person jumps forward.' --settings wind earth" in page
     assert f"`{loaded.name}`" in page and f"default alpha **{loaded.default_alpha:g}**" in page
     assert datetime.date.today().isoformat() in page
@@ -74,8 +75,8 @@ def test_page_lists_its_images_and_the_numbers_of_its_motions(gallery, tmp_path)
 
     # each row's numbers equal the public helpers' on an independent regeneration (columns in Earth, wind order)
     rows = [line for line in page.splitlines() if line.startswith(f"| {PROMPT}<br>alpha ")]
-    assert len(rows) == 2
-    for row, alpha in zip(rows, (loaded.default_alpha, 1.0)):
+    assert len(rows) == len(alphas)
+    for row, alpha in zip(rows, alphas):
         assert f"alpha {alpha:g}" in row
         earth, windy = (simdiff.generate(PROMPT, gravity=-9.81, wind=w, alpha=alpha, seconds=SECONDS, seed=0,
                                          sampler=SAMPLER)[0].joints for w in ((0.0, 0.0), (10.0, 0.0)))
