@@ -407,12 +407,17 @@ class _Run:
         g, wind = UNSEEN
         for prompt in cfg.jump_prompts[:1]:
             self.progress(f"response: unseen combination, {prompt!r}")
+            # A 2 x 2 design: each effect is read with the other factor held fixed (the gravity effect at the
+            # same wind, the wind effect at the same gravity), as the drift alone was before.
             earth = self._batch(prompt, EARTH, (0.0, 0.0), cfg.response_seconds)
+            earth_wind = self._batch(prompt, EARTH, wind, cfg.response_seconds)
             combo = self._batch(prompt, g, wind, cfg.response_seconds)
             moon = self._batch(prompt, g, (0.0, 0.0), cfg.response_seconds)
-            apex_gain = [er.pelvis_apex(c) - er.pelvis_apex(e) for c, e in zip(combo, earth)]
+            apex_gain = [er.pelvis_apex(c) - er.pelvis_apex(e) for c, e in zip(combo, earth_wind)]
             drift = [er.wind_drift(c, m, wind) for c, m in zip(combo, moon)]
             out["unseen"] = {"prompt": prompt, "gravity": g, "wind": list(wind), "apex_gain": apex_gain,
+                             "apex_gain_vs_calm_earth": [er.pelvis_apex(c) - er.pelvis_apex(e)
+                                                         for c, e in zip(combo, earth)],
                              "drift_along_wind": drift,
                              "both_effects": float(np.mean([a > 0 and d > 0 for a, d in zip(apex_gain, drift)])),
                              "trajectories": {"earth": [j[:, 0].tolist() for j in earth[:3]],

@@ -132,7 +132,7 @@ def plot_unseen(unseen: dict[str, Any], path: Path) -> Path:
     ax_top.legend(fontsize=7)
     ax_top.grid(True, alpha=0.3)
     seeds = np.arange(len(unseen["apex_gain"]))
-    ax_bar.bar(seeds - 0.2, unseen["apex_gain"], 0.4, label="apex gain vs Earth (m)")
+    ax_bar.bar(seeds - 0.2, unseen["apex_gain"], 0.4, label="apex gain vs Earth, same wind (m)")
     ax_bar.bar(seeds + 0.2, unseen["drift_along_wind"], 0.4, label="drift along wind vs no wind (m)")
     ax_bar.axhline(0.0, color="k", lw=0.8)
     ax_bar.set(xlabel="seed", title="both effects per seed (> 0 expected)")
@@ -256,9 +256,12 @@ def targets(results: EvalResults) -> list[tuple[str, str, bool | None, str]]:
         u = resp["unseen"]
         both = u["both_effects"]
         ok = both >= 0.5 and np.mean(u["apex_gain"]) > 0 and np.mean(u["drift_along_wind"]) > 0
+        calm = (f" (vs Earth without wind: {np.mean(u['apex_gain_vs_calm_earth']):+.3f} m)"
+                if "apex_gain_vs_calm_earth" in u else "")
         out.append(("unseen combination (g -1.62, 10 N diagonal wind) shows both effects",
-                    f"mean apex gain {np.mean(u['apex_gain']):+.3f} m, mean drift along the wind "
-                    f"{np.mean(u['drift_along_wind']):+.3f} m; both in {both:.0%} of seeds", ok,
+                    f"mean apex gain over Earth with the same wind {np.mean(u['apex_gain']):+.3f} m{calm}, mean "
+                    f"drift along the wind over the same gravity without wind {np.mean(u['drift_along_wind']):+.3f} m; "
+                    f"both in {both:.0%} of seeds", ok,
                     "" if ok else (cause_model or "one of the two effects is missing or inconsistent over seeds")))
     for sampler, claim in paper.SPEEDUP_CLAIM.items():
         ratio = results.timing["ratios"].get(sampler, {}).get("physdiff/simdiff")
@@ -395,7 +398,7 @@ def write_report(results: EvalResults, out_dir: str | Path, command: str = "simd
             lines.append(f"| {prompt} | {w['sign_agreement']:.0%} of {w['samples_at_strongest']} | {dx} | {dy} |")
         u = resp["unseen"]
         lines += ["", f"Unseen combination ({u['prompt']!r}, g {u['gravity']:g}, wind ({u['wind'][0]:g}, "
-                  f"{u['wind'][1]:g}) N, never seen together in training): apex gain over Earth per seed "
+                  f"{u['wind'][1]:g}) N, never seen together in training): apex gain over Earth with the same wind per seed "
                   f"{', '.join(f'{a:+.3f}' for a in u['apex_gain'])} m; drift along the wind over the same gravity "
                   f"without wind {', '.join(f'{d:+.3f}' for d in u['drift_along_wind'])} m.", "",
                   f"![unseen combination]({plots['unseen']})", ""]
