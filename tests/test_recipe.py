@@ -2,8 +2,10 @@
 from __future__ import annotations
 
 import importlib.util
+import json
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 RECIPES = Path(__file__).resolve().parents[1] / "examples" / "recipes"
@@ -30,7 +32,20 @@ def test_choose_alpha_takes_the_best_physics_within_the_quality_bounds():
     alpha, lines = choose({"table2": rows})
     assert alpha == 0.5
     assert any("0.5 **(chosen)**" in line for line in lines)
-    assert lines[-1] == "Rule: lowest physics score among those keeping quality."
+    assert lines[-1] == "Rule: lowest physics score among those keeping quality, among all scales."
+
+
+def test_choose_alpha_keeps_only_the_scales_that_meet_the_response_targets():
+    choose = _bundle_module().choose_alpha
+    rows = [row(0.0, 1.0, 0.80, 1.0, 1.0), row(0.2, 1.0, 0.80, 0.3, 0.3), row(1.0, 1.1, 0.79, 0.8, 0.8)]
+    probe = {"alphas": {"0.2": {"rho_mean": -0.65, "wind_sign": 0.75},   # best physics, but no response
+                        "1.0": {"rho_mean": -1.0, "wind_sign": 1.0}}}
+    alpha, lines = choose({"table2": rows}, probe)
+    assert alpha == 1.0 and "among the scales meeting the response targets" in lines[-1]
+    assert any(line.startswith("| 0.2 |") and line.endswith("| -0.65 | 75% | False |") for line in lines)
+    none = {"alphas": {"0.2": {"rho_mean": -0.5, "wind_sign": 0.5}, "1.0": {"rho_mean": -0.8, "wind_sign": 0.9}}}
+    alpha, lines = choose({"table2": rows}, none)  # nobody responds: the quality rule over every scale
+    assert alpha == 0.2 and "none meets the response targets" in lines[-1]
 
 
 def test_choose_alpha_falls_back_to_the_lowest_fid():
@@ -44,8 +59,26 @@ def test_recipe_runs_every_stage_through_the_projects_commands():
     script = (RECIPES / "simdiff_small.sh").read_text()
     for stage, command in (("library", "simdiff.cli.dataset library"), ("backbone", "simdiff.cli.train"),
                            ("augment", "simdiff.cli.dataset augment"), ("adapters", "--mode adapters"),
-                           ("alpha", "simdiff.cli.eval"), ("bundle", "bundle_model.py")):
+                           ("alpha", "simdiff.cli.eval"), ("response", "probe_alpha.py"),
+                           ("bundle", "bundle_model.py")):
         assert f"stage {stage} " in script and command in script
     train_calls = [line for line in script.splitlines() if "-m simdiff.cli.train" in line]
     assert len(train_calls) == 2 and all("--resume" in line for line in train_calls)
     assert script.count('--checkpoint-minutes "$CHECKPOINT_MINUTES"') == 2
+
+
+@pytest.mark.slow  # ~40 generate calls: 20-60 s on 2 cores
+def test_probe_alpha_writes_what_the_bundling_rule_reads(tmp_path):
+    spec = importlib.util.spec_from_file_location("probe_alpha", RECIPES / "probe_alpha.py")
+    probe = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(probe)
+    out = tmp_path / "response.json"
+    assert probe.main(["simdiff-small", "--alphas", "0,1", "--seeds", "2", "--seconds", "1", "--out", str(out)]) == 0
+    data = json.loads(out.read_text())
+    calm, full = data["alphas"]["0.0"], data["alphas"]["1.0"]
+    assert len(full["rho"]) == 2 * len(probe.JUMPS) and full["samples"] == 2 * len(probe.JUMPS) * 9
+    assert calm["wind_mean"] == 0.0 and calm["wind_sign"] == 0.0  # the backbone ignores the wind exactly
+    assert all(np.isfinite(v) for v in full["everyday_metrics"].values())
+    bundle = _bundle_module()
+    assert bundle.meets_response(calm) is False
+    assert isinstance(bundle.meets_response(full), bool)

@@ -7,9 +7,12 @@ Reads the run folder the recipe wrote (``library/``, ``backbone/``, ``diverse/``
 default alpha stored in its config), ``backbone_loss.csv``/``.png``, ``adapters_loss.csv``/``.png`` and
 ``MODEL_CARD.md`` (configuration, data sizes, steps, wall times, loss curves, the alpha choice, GPU or not).
 
-Alpha rule (on the validation split, Table 2 of ``simdiff-eval --split val``): among the scales whose FID is at
-most 1.2x the backbone's and whose R-precision top-3 is at most 0.03 below it (the issue's quality bounds), the
-one with the lowest penetration/backbone + sliding/backbone; if none keeps quality, the one with the lowest FID.
+Alpha rule (on the validation split, Table 2 of ``simdiff-eval --split val``, and the environment response of
+``probe_alpha.py`` in ``alpha_val/response.json`` when present): only the scales that meet the response targets
+(apex-vs-gravity rho <= -0.9 on average over the series, drift with the wind's sign >= 95%) are candidates, unless
+none does; among the candidates whose FID is at most 1.2x the backbone's and whose R-precision top-3 is at most
+0.03 below it (the issue's quality bounds), the one with the lowest penetration/backbone + sliding/backbone; if
+none keeps quality, the candidate with the lowest FID.
 """
 from __future__ import annotations
 
@@ -22,9 +25,20 @@ from datetime import datetime, timezone
 from pathlib import Path
 
 
-def choose_alpha(results: dict) -> tuple[float, list[str]]:
-    """(alpha, the Markdown table lines explaining the choice) from simdiff-eval's results.json."""
+RHO_MAX = -0.9  # apex must fall with |g|
+WIND_SIGN_MIN = 0.95  # drift must follow the wind
+
+
+def meets_response(probe: dict) -> bool:
+    """One alpha of probe_alpha.py's output: does it meet the environment-response targets?"""
+    return probe.get("rho_mean", 0.0) <= RHO_MAX and probe.get("wind_sign", 0.0) >= WIND_SIGN_MIN
+
+
+def choose_alpha(results: dict, response: dict | None = None) -> tuple[float, list[str]]:
+    """(alpha, the Markdown table lines explaining the choice) from simdiff-eval's results.json and, if given,
+    probe_alpha.py's response JSON."""
     rows = results["table2"]
+    probes = {float(a): p for a, p in (response or {}).get("alphas", {}).items()}
     base = next(r for r in rows if r["alpha"] == 0.0)
     bt = base["text"]
 
@@ -38,17 +52,28 @@ def choose_alpha(results: dict) -> tuple[float, list[str]]:
                 and t["r_precision_top3"]["mean"] >= bt["r_precision_top3"]["mean"] - 0.03)
 
     candidates = [r for r in rows if r["alpha"] > 0.0]
+    responsive = [r for r in candidates if r["alpha"] in probes and meets_response(probes[r["alpha"]])]
+    if responsive:
+        candidates = responsive
     ok = [r for r in candidates if keeps_quality(r)]
     chosen = min(ok, key=score) if ok else min(candidates, key=lambda r: r["text"]["fid"]["mean"])
-    lines = ["| alpha | FID | R-prec top-3 | penetration mm | sliding mm | keeps quality | physics score |",
-             "|---:|---:|---:|---:|---:|---|---:|"]
+    def response_cells(alpha: float) -> str:
+        p = probes.get(alpha)
+        return "- | - | -" if p is None else f"{p['rho_mean']:.2f} | {p['wind_sign']:.0%} | {meets_response(p)}"
+
+    lines = ["| alpha | FID | R-prec top-3 | penetration mm | sliding mm | keeps quality | physics score | "
+             "rho | wind sign | meets response |", "|---:|---:|---:|---:|---:|---|---:|---:|---:|---|"]
     for r in rows:
         mark = " **(chosen)**" if r is chosen else ""
         lines.append(f"| {r['alpha']:g}{mark} | {r['text']['fid']['mean']:.3f} | "
                      f"{r['text']['r_precision_top3']['mean']:.3f} | {r['physics']['penetration']:.3f} | "
-                     f"{r['physics']['sliding']:.3f} | {'-' if r is base else keeps_quality(r)} | {score(r):.2f} |")
+                     f"{r['physics']['sliding']:.3f} | {'-' if r is base else keeps_quality(r)} | {score(r):.2f} | "
+                     f"{'-' if r is base else response_cells(r['alpha'])} |")
+    among = "the scales meeting the response targets" if responsive else "all scales"
+    if probes and not responsive:
+        among += " (none meets the response targets)"
     rule = "lowest physics score among those keeping quality" if ok else "none keeps quality: lowest FID"
-    return float(chosen["alpha"]), lines + ["", f"Rule: {rule}."]
+    return float(chosen["alpha"]), lines + ["", f"Rule: {rule}, among {among}."]
 
 
 def stage_minutes(log: Path) -> dict[str, float]:
@@ -70,7 +95,8 @@ def bundle(run: Path, dest: Path) -> Path:
     from simdiff.model import SimDiffModel, load_checkpoint, save_checkpoint
 
     trained = load_checkpoint(run / "adapters" / "model.pt")
-    alpha, alpha_lines = choose_alpha(_json(run / "alpha_val" / "results.json"))
+    alpha, alpha_lines = choose_alpha(_json(run / "alpha_val" / "results.json"),
+                                      _json(run / "alpha_val" / "response.json") or None)
     adapters_cfg = dataclasses.replace(trained.config.adapters, default_alpha=alpha)
     model = SimDiffModel(trained.config.backbone, adapters_cfg)
     model.load_state_dict(trained.model.state_dict())
@@ -79,7 +105,7 @@ def bundle(run: Path, dest: Path) -> Path:
     augment = _json(run / "diverse" / "augment.json")
     walls = stage_minutes(run / "stages.log")
     gpu = torch.cuda.is_available()
-    meta = {**trained.meta, "provisional": False, "adapters_trained": True, "default_alpha_rule": "val Table 2",
+    meta = {**trained.meta, "provisional": False, "adapters_trained": True, "default_alpha_rule": "val Table 2 + response",
             "backbone_steps": backbone_meta.get("steps"), "adapter_steps": trained.meta.get("steps"),
             "augmented_pairs": augment.get("kept"), "gpu": gpu}
     dest.mkdir(parents=True, exist_ok=True)

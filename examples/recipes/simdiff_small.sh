@@ -21,7 +21,9 @@
 #                  continuous Sim Encoder, batch 32 (0.48 s/step measured at batch 6 under load)
 #   5. alpha       simdiff-eval --quick --split val, the paper's 12 alphas: Table 2 on   ~25 min under load
 #                  the validation split
-#   6. bundle      examples/recipes/bundle_model.py: default alpha chosen from step 5,   < 1 min
+#   6. response    examples/recipes/probe_alpha.py: apex vs gravity, drift vs wind and   ~12 min
+#                  input-check refusals per alpha (1 min per alpha at 3 seeds)
+#   7. bundle      examples/recipes/bundle_model.py: default alpha chosen from 5 and 6,  < 1 min
 #                  model card (configuration, data sizes, steps, wall times, loss curves) into DEST
 # Then `simdiff-eval --out docs/eval/full --model simdiff-small` writes the test-split report the card links.
 set -euo pipefail
@@ -50,6 +52,7 @@ AUG_PER_FAMILY=${AUG_PER_FAMILY:-}   # e.g. 8
 AUG_MAX_SECONDS=${AUG_MAX_SECONDS:-}  # e.g. 6
 AUG_SPLITS=${AUG_SPLITS:-train,val}
 ADAPTER_STEPS=${ADAPTER_STEPS:-6000}
+PROBE_SEEDS=${PROBE_SEEDS:-3}        # samples per setting in the per-alpha environment-response probe
 ADAPTER_MAX_MINUTES=${ADAPTER_MAX_MINUTES:-120}
 export OMP_WAIT_POLICY=${OMP_WAIT_POLICY:-PASSIVE}  # spin-waiting is 5-20x slower under contention
 
@@ -92,6 +95,9 @@ stage adapters "$PY" -m simdiff.cli.train --mode adapters --data "$RUN/diverse" 
 
 stage alpha "$PY" -m simdiff.cli.eval --quick --split val --model "$RUN/adapters/model.pt" --data "$RUN/library" \
   --alphas 0.01,0.05,0.1,0.2,0.3,0.4,0.5,0.6,0.7,0.8,0.9,1.0 --out "$RUN/alpha_val" --threads "$THREADS"
+
+stage response "$PY" examples/recipes/probe_alpha.py "$RUN/adapters/model.pt" \
+  --alphas 0.01,0.05,0.1,0.2,0.3,0.4,0.5,0.6,0.7,0.8,0.9,1.0 --seeds "$PROBE_SEEDS" --out "$RUN/alpha_val/response.json"
 
 stage bundle "$PY" examples/recipes/bundle_model.py --run "$RUN" --dest "$DEST"
 
