@@ -9,11 +9,13 @@ candidates with ``mujoco.rollout`` on a thread pool (the previous plan shifted, 
 perturbations of it), combine them MPPI-style (or keep the cheapest), execute ``replan`` seconds with
 ``mj_step``, repeat. Everything is deterministic given the seed of the noise.
 
-Costs per planned step (weights in :class:`CostWeights`): joint centroid vs reference horizontally; its height
-(symmetric while the reference stands, one-sided "too low" while it is airborne, so lower gravity may fly
-higher); each joint relative to the centroid; torso direction; centre of mass relative to the stance feet
-(balance, independent of global drift); CoM velocity; stance-foot position and slip; effort; a fall penalty.
-Gravity and wind stay visible because no term pins the root and there is no residual force unless the capped
+Costs per planned step (weights in :class:`CostWeights`): joint centroid vs reference horizontally; its height;
+each joint relative to the centroid; torso direction; centre of mass relative to the stance feet (balance,
+independent of global drift); CoM velocity; stance-foot position and slip; effort; a fall penalty. The reference is
+an Earth recording in still air, so the targets are what it becomes in the environment: in flight a ballistic
+arc under the asked-for gravity from the recorded take-off velocity (:func:`flight_targets`), shifted by the free
+drift the wind gives an airborne body (:func:`wind_drift`), and a lean into the wind while standing. Gravity and
+wind stay visible because no term pins the root to the recording and there is no residual force unless the capped
 assist is switched on (off by default, its impulse always reported).
 """
 from __future__ import annotations
