@@ -76,12 +76,22 @@ def probe(model, alpha: float, seeds: int, seconds: float) -> dict:
     return out
 
 
+def _alphas(text: str) -> list[float]:
+    try:
+        values = [float(a) for a in text.split(",")]
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected comma-separated numbers in [0, 1], got {text!r}") from None
+    if not all(0.0 <= a <= 1.0 for a in values):
+        raise argparse.ArgumentTypeError(f"expected comma-separated numbers in [0, 1], got {text!r}")
+    return values
+
+
 def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0],
                                 epilog="example: python examples/recipes/probe_alpha.py simdiff-small --alphas 0.1,1")
     p.add_argument("model", help="bundled model name or checkpoint path")
-    p.add_argument("--alphas", default="0.1,0.2,0.3,0.5,0.7,0.85,1")
-    p.add_argument("--seeds", type=int, default=3, help="samples per setting")
+    p.add_argument("--alphas", type=_alphas, default="0.1,0.2,0.3,0.5,0.7,0.85,1")
+    p.add_argument("--seeds", type=int, default=3, choices=range(1, 33), metavar="N", help="samples per setting")
     p.add_argument("--seconds", type=float, default=4.0)
     p.add_argument("--out", help="JSON file for every figure (per sample)")
     args = p.parse_args(argv)
@@ -90,7 +100,7 @@ def main(argv: list[str] | None = None) -> int:
     torch.set_num_threads(1)
     model = load_model(args.model)
     results = {}
-    for alpha in (float(a) for a in args.alphas.split(",")):
+    for alpha in args.alphas:
         r = results[alpha] = probe(model, alpha, args.seeds, args.seconds)
         print(f"alpha {alpha:g}: rho mean {r['rho_mean']:.2f} (per series {np.round(r['rho'], 1).tolist()}), "
               f"wind sign {r['wind_sign']:.0%} mean {r['wind_mean']:+.2f} m, refused {r['refused']}/{r['samples']} "
