@@ -98,7 +98,10 @@ def main(argv: list[str] | None = None) -> int:
     import torch
 
     torch.set_num_threads(1)
-    model = load_model(args.model)
+    try:
+        model = load_model(args.model)
+    except SimDiffError as exc:
+        p.error(str(exc))
     results = {}
     for alpha in args.alphas:
         r = results[alpha] = probe(model, alpha, args.seeds, args.seconds)
