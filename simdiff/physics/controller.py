@@ -181,30 +181,24 @@ def _noise_directions(model: mujoco.MjModel, cfg: ControllerConfig) -> np.ndarra
 def flight_targets(ref: Reference, gravity: float, dt: float) -> np.ndarray:
     """(N,) height the joint centroid should have at each step: the reference's own, except in flight.
 
-    A jump recorded on Earth is ballistic under Earth's gravity. Under another gravity the same push-off (the
-    take-off velocity ``v0`` that best explains the recorded flight under Earth's gravity, by least squares, which
-    is steadier than a finite difference at the detected take-off) carries the centre of mass along
-    ``z0 + v0 tau + g tau^2 / 2``:
-    higher and longer on the Moon, lower under strong gravity. The centroid target is the recorded centroid moved
-    with that arc (the limbs keep their recorded motion about the centre of mass). Aiming at the recorded arc
+    A jump recorded on Earth is ballistic under Earth's gravity. Under another gravity the same push-off carries the
+    centre of mass along ``z0 + v0 tau + g tau^2 / 2``: higher and longer on the Moon, lower under strong gravity.
+    ``v0`` is the take-off velocity that best explains the recorded flight under Earth's gravity (least squares,
+    steadier than a finite difference at the detected take-off). The centroid target is the recorded centroid
+    moved with that arc (the limbs keep their recorded motion about the centre of mass). Aiming at the recorded arc
     instead made the planner push harder under strong gravity to reach it, so the apex stopped following g.
     """
     z = ref.joints[..., 2].mean(axis=-1).copy()
     com = ref.com_sim[:, 2]
     air = ~ref.stance_sim.any(axis=-1)
-    t = 0
-    while t < len(z):
-        if not air[t]:
-            t += 1
-            continue
-        start = t
-        while t < len(z) and air[t]:
-            t += 1
+    edges = np.flatnonzero(np.diff(np.r_[0, air.astype(np.int8), 0]))
+    for start, stop in zip(edges[::2], edges[1::2]):  # each flight [start, stop)
         t0 = max(start - 1, 0)  # the last stance step: take-off
-        tau = (np.arange(start, t) - t0) * dt
-        rise = com[start:t] - com[t0] - 0.5 * EARTH_GRAVITY * tau ** 2
-        v0 = float(tau @ rise / (tau @ tau))
-        z[start:t] += com[t0] + v0 * tau + 0.5 * gravity * tau ** 2 - com[start:t]
+        tau = (np.arange(start, stop) - t0) * dt
+        if not tau @ tau:  # a clip that starts in the air for one step: nothing to fit
+            continue
+        v0 = float(tau @ (com[start:stop] - com[t0] - 0.5 * EARTH_GRAVITY * tau ** 2) / (tau @ tau))
+        z[start:stop] += com[t0] + v0 * tau + 0.5 * gravity * tau ** 2 - com[start:stop]
     return z
 
 

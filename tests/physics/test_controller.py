@@ -68,3 +68,16 @@ def test_wind_drifts_the_body_only_while_it_is_airborne(jump_ref):
     expected = sum((len(f) * DT) ** 2 for f in _flights(ref)) * force[:2] / (2 * humanoid.mass)
     np.testing.assert_allclose(shift[-1], expected, rtol=0.1)
     assert np.sign(shift[-1]).tolist() == [1.0, -1.0]
+
+
+def test_a_reference_that_starts_in_the_air_gets_finite_targets(jump_ref):
+    import dataclasses
+
+    ref, humanoid = jump_ref
+    stance = ref.stance_sim.copy()
+    stance[0] = False  # airborne for the very first step only: no take-off to fit
+    starts_airborne = dataclasses.replace(ref, stance_sim=stance)
+    z = flight_targets(starts_airborne, -1.62, DT)
+    assert np.isfinite(z).all() and z[0] == ref.joints[0, :, 2].mean()
+    shift, vel = wind_drift(starts_airborne, np.array([100.0, 0.0, 0.0]), humanoid.mass, DT)
+    assert np.isfinite(shift).all() and shift[0, 0] > 0
