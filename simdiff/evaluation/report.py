@@ -340,7 +340,8 @@ def write_report(results: EvalResults, out_dir: str | Path, command: str = "simd
              f"Made by `{command}` in {total / 60:.1f} min on {results.machine['platform']} "
              f"(torch {results.machine['torch']}, {results.machine['threads']} thread(s), "
              f"GPU: {'yes' if results.machine['gpu'] else 'no'}); "
-             f"{'**quick mode** (CI sizes: few samples, one replication, ddim50 only)' if cfg.quick else 'full sizes'}.",
+             f"{'**quick mode** (ddim50 only, few alphas and seeds)' if cfg.quick else 'full sizes'}, "
+             f"{cfg.samples} samples x {cfg.replications} replication(s) per Table 1 row.",
              f"Data: the `{results.data['split']}` split of `{results.data['root']}` ({results.data['entries']} "
              "captioned entries), scored with the bundled text-motion evaluator (T2M architecture trained on the "
              "built-in library): its numbers compare rows of this page with each other, **not** with the paper's "
