@@ -116,7 +116,7 @@ def check_motion(joints: Any, fps: float = FPS) -> np.ndarray:
     if root_speed.size and root_speed.max() > TELEPORT_SPEED:
         frame = int(np.argmax(root_speed)) + start
         raise InvalidMotionError(f"joints: the root teleports between frames {frame} and {frame + 1} "
-                                 f"({root_speed.max():.1f} m/s; at most {TELEPORT_SPEED} m/s is accepted)")
+                                 f"({root_speed.max():.2f} m/s; at most {TELEPORT_SPEED:g} m/s is accepted)")
     return arr
 
 
