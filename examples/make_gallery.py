@@ -33,7 +33,7 @@ import simdiff
 from exporters import write_preview
 from simdiff.evaluation.environment_response import flight_time, horizontal_drift, pelvis_apex, wind_drift
 from simdiff.generation import available_models, load_model
-from simdiff.errors import InvalidMotionError
+from simdiff.errors import InvalidMotionError, SimDiffError
 from simdiff.model_registry import DEFAULT_MODEL
 from simdiff.physics.projection import check_motion
 
@@ -269,6 +269,14 @@ def main(argv: Sequence[str] | None = None) -> int:
     argv = list(sys.argv[1:] if argv is None else argv)
     args = parse_args(argv)
     logging.basicConfig(level=logging.INFO, format="%(message)s")
+    try:
+        return _make(args, argv)
+    except SimDiffError as exc:  # bad model, length or prompt: say which, no traceback
+        print(f"make_gallery.py: error: {exc}", file=sys.stderr)
+        return 2
+
+
+def _make(args: argparse.Namespace, argv: list[str]) -> int:
     import torch  # simdiff.generate loads it anyway; one thread keeps the output deterministic on a shared box
 
     torch.set_num_threads(args.threads)

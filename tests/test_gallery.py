@@ -89,3 +89,10 @@ def test_page_lists_its_images_and_the_numbers_of_its_motions(gallery, tmp_path)
         assert f"apex vs Earth {_fmt(pelvis_apex(windy) - pelvis_apex(earth))} m" in cells[1]
         assert f"wind added {_fmt(wind_drift(windy, earth, (10.0, 0.0)))} m" in cells[1]
         assert "wind added" not in cells[0]
+
+
+def test_bad_arguments_are_named_without_a_traceback(gallery, tmp_path, capsys):
+    assert gallery.main(["--seconds", "-1", "--out", str(tmp_path / "g")]) == 2
+    assert "seconds" in capsys.readouterr().err
+    assert gallery.main(["--model", "no-such-model", "--out", str(tmp_path / "g")]) == 2
+    assert "no-such-model" in capsys.readouterr().err
