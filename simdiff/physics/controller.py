@@ -1,9 +1,9 @@
 """Tracking controller with no learned policy: PD servos plus predictive-sampling MPC over PD-target offsets.
 
 Every actuator is a position servo whose target is the reference hinge angle plus a feed-forward and a planned
-offset: ``ctrl = q_ref + (kv/kp) qdot_ref + tau_g / kp + offset(t)``. The velocity term makes the servo track
-the reference velocity; tau_g is fixed-base gravity compensation of the reference pose (``qfrc_bias`` at zero
-velocity, under the environment's gravity, so it scales with g). ``offset(t)`` is a piecewise-linear spline with
+offset: ``ctrl = q_ref + (kv/kp) qdot_ref + tau_ff / kp + offset(t)``. The velocity term makes the servo track
+the reference velocity; tau_ff is the reference's inverse dynamics with the stance feet carrying the body
+(:func:`inverse_dynamics_torques`, under the environment's gravity, so it scales with g). ``offset(t)`` is a piecewise-linear spline with
 a few knots over the planning horizon, chosen by predictive sampling (MJPC's "Sampling" planner): roll out K
 candidates with ``mujoco.rollout`` on a thread pool (the previous plan shifted, zero, and K-2 Gaussian
 perturbations of it), combine them MPPI-style (or keep the cheapest), execute ``replan`` seconds with
@@ -26,10 +26,12 @@ import logging
 import mujoco
 import mujoco.rollout
 import numpy as np
+from scipy.ndimage import gaussian_filter1d
 
 from simdiff.physics.environment import EARTH_GRAVITY, Environment
 from simdiff.physics.humanoid import Humanoid
 from simdiff.physics.retarget import Reference
+from simdiff.skeleton import FPS
 
 log = logging.getLogger(__name__)
 
@@ -64,14 +66,18 @@ class ControllerConfig:
     horizon: float = 0.5
     knots: int = 4
     replan: float = 1.0 / 30.0
-    sigma_body: float = 0.2
+    sigma_body: float = 0.1  # with the inverse-dynamics feed-forward the servos need less exploration
+    sigma_wind: float = 0.2  # legs' sigma in a wind of WIND_FULL_NOISE or more (linear in between): see wind_sigma
     sigma_arms: float = 0.03
     sigma_spine: float | None = 0.05  # None: sigma_body
     update: str = "mppi"  # "best": execute the cheapest sample; "mppi": a cost-weighted average of the samples
     temperature: float = 0.02  # mppi: weights exp(-(c - c_min) / (temperature * (c_median - c_min)))
     noise: str = "full"  # "full": every actuator; "balance": a low-dimensional subspace of balance strategies
     velocity_feedforward: bool = True
-    gravity_feedforward: bool = True
+    # "inverse": contact-aware inverse dynamics (inverse_dynamics_torques); "gravity": fixed-base gravity
+    # compensation of the reference pose; "none". Measured (bench physics, 2026-12-14): "inverse" with
+    # sigma_body 0.1 cut MPJPE on the walks from 82-130 mm to 47-69 mm over "gravity" with sigma_body 0.2.
+    torque_feedforward: str = "inverse"
     cost_stride: int = 2  # evaluate costs every this many planning steps of the horizon
     plan_ratio: int = 1  # planning rollouts step this many simulation steps at once (cheaper, slightly wrong)
     threads: int = 2
@@ -125,14 +131,20 @@ def _nominal_controls(humanoid: Humanoid, model: mujoco.MjModel, ref: Reference,
     ctrl = ref.hinge_qpos.copy()
     if cfg.velocity_feedforward:
         ctrl += ref.hinge_qvel * (humanoid.kv / humanoid.kp)
-    if cfg.gravity_feedforward:
-        data = mujoco.MjData(model)
-        tau = np.zeros((ref.num_frames, humanoid.nu))
-        for t, q in enumerate(ref.qpos):
-            data.qpos[:] = q
-            data.qvel[:] = 0.0
-            mujoco.mj_forward(model, data)
-            tau[t] = data.qfrc_bias[humanoid.actuator_dofs]
+    if cfg.torque_feedforward not in TORQUE_FEEDFORWARDS:
+        raise ValueError(f"ControllerConfig.torque_feedforward: expected one of {TORQUE_FEEDFORWARDS}, "
+                         f"got {cfg.torque_feedforward!r}")
+    if cfg.torque_feedforward != "none":
+        if cfg.torque_feedforward == "inverse":
+            tau = inverse_dynamics_torques(humanoid, model, ref)
+        else:
+            data = mujoco.MjData(model)
+            tau = np.zeros((ref.num_frames, humanoid.nu))
+            for t, q in enumerate(ref.qpos):
+                data.qpos[:] = q
+                data.qvel[:] = 0.0
+                mujoco.mj_forward(model, data)
+                tau[t] = data.qfrc_bias[humanoid.actuator_dofs]
         limit = model.actuator_forcerange[:, 1]
         tau = np.clip(tau, -0.5 * limit, 0.5 * limit)
         spf = ref.steps_per_frame
@@ -142,6 +154,50 @@ def _nominal_controls(humanoid: Humanoid, model: mujoco.MjModel, ref: Reference,
         frac = (times - lo)[:, None]
         ctrl += (tau[lo] * (1 - frac) + tau[hi] * frac) / humanoid.kp
     return ctrl
+
+
+TORQUE_FEEDFORWARDS = ("inverse", "gravity", "none")
+ACCEL_SMOOTHING = 1.0  # frames: Gaussian sigma on the finite-difference accelerations (mocap jitter)
+MOMENT_ARM = 0.1  # m: contact moments cost like forces at this lever arm (keeps the centre of pressure near the sole)
+
+
+def inverse_dynamics_torques(humanoid: Humanoid, model: mujoco.MjModel, ref: Reference,
+                             fps: float = FPS) -> np.ndarray:
+    """(T, nu) hinge torques that perform the reference with the stance feet carrying the body.
+
+    ``mj_inverse`` without contacts gives the generalised force M qacc + bias for the reference's qpos, qvel and
+    finite-difference qacc. Its six root rows no actuator can supply: the stance feet must, through contact
+    wrenches ``f`` with ``J_root^T f = rhs_root``; the minimum-norm ``f`` (moments weighted by ``MOMENT_ARM``,
+    two feet share the load) is removed from the hinge rows, ``tau = rhs_hinge - J_hinge^T f``. A stance knee
+    then gets the torque that holds the body up, not the fixed-base torque that holds the shank (which points the
+    other way). In flight nothing supports the root and the hinge rows are used as they are.
+    """
+    inv = mujoco.MjModel.from_xml_string(humanoid.xml)
+    inv.opt.disableflags |= mujoco.mjtDisableBit.mjDSBL_CONTACT.value
+    data = mujoco.MjData(inv)
+    qacc = gaussian_filter1d(np.gradient(ref.qvel, axis=0) * fps, ACCEL_SMOOTHING, axis=0, mode="nearest")
+    feet = humanoid.body_ids[[7, 8]]  # the ankle bodies carry the box feet
+    jacp, jacr = np.zeros((3, inv.nv)), np.zeros((3, inv.nv))
+    scale = np.r_[np.ones(3), np.full(3, MOMENT_ARM)]  # wrench = scale * unknown: |M| / MOMENT_ARM costs like |F|
+    tau = np.zeros((ref.num_frames, humanoid.nu))
+    for t in range(ref.num_frames):
+        data.qpos[:], data.qvel[:], data.qacc[:] = ref.qpos[t], ref.qvel[t], qacc[t]
+        mujoco.mj_inverse(inv, data)
+        rhs = data.qfrc_inverse.copy()
+        down = [f for f, s in zip(feet, ref.stance[t]) if s]
+        if down:
+            jac = np.zeros((6 * len(down), inv.nv))
+            for k, body in enumerate(down):
+                point = data.xpos[body].copy()
+                point[2] = 0.0  # on the floor below the ankle
+                mujoco.mj_jac(inv, data, jacp, jacr, point, body)
+                jac[6 * k: 6 * k + 3], jac[6 * k + 3: 6 * k + 6] = jacp, jacr
+            jac *= np.tile(scale, len(down))[:, None]
+            a = jac[:, :6].T  # (6, 6n): the root rows
+            f = a.T @ np.linalg.solve(a @ a.T + 1e-6 * np.eye(6), rhs[:6])
+            rhs -= jac.T @ f
+        tau[t] = rhs[humanoid.actuator_dofs]
+    return tau
 
 
 def _noise_directions(model: mujoco.MjModel, cfg: ControllerConfig) -> np.ndarray:
@@ -202,6 +258,20 @@ def flight_targets(ref: Reference, gravity: float, dt: float) -> np.ndarray:
     return z
 
 
+WIND_FULL_NOISE = 5.0  # N: total wind force at which the legs explore with ControllerConfig.sigma_wind
+
+
+def wind_sigma(cfg: ControllerConfig, wind_force: float) -> float:
+    """Leg noise for a total horizontal wind force (N): ``sigma_body`` in still air, up to ``sigma_wind``.
+
+    Rejecting a steady push takes stepping and bracing strategies far from the recorded pose; with the calm-air
+    sigma 0.1 the 9.2 s hop fell in 7-9 of 9 runs at 10 N, with 0.2 in 1 of 9 (2026-12-14). Calm tracking is
+    more accurate with the smaller noise, so the noise grows with the disturbance.
+    """
+    share = min(1.0, abs(float(wind_force)) / WIND_FULL_NOISE)
+    return cfg.sigma_body + share * max(0.0, cfg.sigma_wind - cfg.sigma_body)
+
+
 MAX_LEAN = 0.1  # m: the most the balance target leans into the wind (beyond it a person would step)
 
 
@@ -242,7 +312,12 @@ class Tracker:
         self.execute = max(1, int(round(cfg.replan / self.dt)))
         self.nominal = _nominal_controls(humanoid, self.model, ref, cfg)
         self.centroid_z = flight_targets(ref, env.gravity, self.dt)
-        self.directions = _noise_directions(self.model, cfg)  # (d, nu): noise = z @ directions, z ~ N(0, 1)
+        self.wind = np.zeros((self.model.nbody, 6))
+        self.wind[self.model.body_mass > 0, :3] = wind_force
+        self.wind[0] = 0.0
+        total_wind = self.wind[:, :2].sum(axis=0)
+        noise_cfg = dataclasses.replace(cfg, sigma_body=wind_sigma(cfg, float(np.linalg.norm(total_wind))))
+        self.directions = _noise_directions(self.model, noise_cfg)  # (d, nu): noise = z @ directions, z ~ N(0, 1)
         self.sigma = np.maximum(np.sqrt((self.directions ** 2).sum(axis=0)), 1e-3)  # per-actuator noise scale
         self.knot_times = np.linspace(0.0, self.horizon - 1, cfg.knots)
         self.basis = self._basis(np.arange(self.horizon))  # (H, knots) linear interpolation weights
@@ -253,10 +328,6 @@ class Tracker:
         if self.ratio > 1:
             self.plan_model = mujoco.MjModel.from_xml_string(humanoid.xml.replace("</mujoco>", _sensors_xml(humanoid) + "\n</mujoco>"))
             self.plan_model.opt.timestep = self.dt * self.ratio
-        self.wind = np.zeros((self.model.nbody, 6))
-        self.wind[self.model.body_mass > 0, :3] = wind_force
-        self.wind[0] = 0.0
-        total_wind = self.wind[:, :2].sum(axis=0)
         self.wind_shift, self.wind_vel = wind_drift(ref, total_wind, humanoid.mass, self.dt)
         lean = -total_wind * ref.com_sim[:, 2:3] / (humanoid.mass * abs(env.gravity))
         self.lean = _clip_norm(lean, MAX_LEAN)

@@ -81,3 +81,62 @@ def test_a_reference_that_starts_in_the_air_gets_finite_targets(jump_ref):
     assert np.isfinite(z).all() and z[0] == ref.joints[0, :, 2].mean()
     shift, vel = wind_drift(starts_airborne, np.array([100.0, 0.0, 0.0]), humanoid.mass, DT)
     assert np.isfinite(shift).all() and shift[0, 0] > 0
+
+
+def _open_loop_hinge_error(humanoid, ref, feedforward: str, steps: int = 36) -> float:
+    """Mean |hinge angle - reference| (rad) of the servos alone (no planner) over ``steps`` simulation steps."""
+    import dataclasses
+
+    import mujoco
+
+    from simdiff.physics.controller import MODES, _nominal_controls, with_sensors
+
+    model = with_sensors(humanoid)
+    nominal = _nominal_controls(humanoid, model, ref, dataclasses.replace(MODES["quality"],
+                                                                           torque_feedforward=feedforward))
+    data = mujoco.MjData(model)
+    data.qpos[:], data.qvel[:] = ref.qpos[0], ref.qvel[0]
+    errors = []
+    for n in range(steps):
+        data.ctrl[:] = nominal[n]
+        mujoco.mj_step(model, data)
+        errors.append(np.abs(data.qpos[humanoid.actuator_qpos] - ref.hinge_qpos[n + 1]).mean())
+    return float(np.mean(errors))
+
+
+def test_inverse_dynamics_feedforward_tracks_a_standing_crouch_better_than_gravity_compensation(jump_ref):
+    """The jump starts crouched on both feet: the stance legs carry the body, which fixed-base gravity compensation
+    (it holds each limb up as if hanging from the pelvis) gets wrong and the contact-aware torques get right."""
+    from simdiff.physics.controller import inverse_dynamics_torques, with_sensors
+
+    ref, humanoid = jump_ref
+    assert ref.stance[:8].all()
+    tau = inverse_dynamics_torques(humanoid, with_sensors(humanoid), ref)
+    assert tau.shape == (ref.num_frames, humanoid.nu) and np.isfinite(tau).all()
+    inverse = _open_loop_hinge_error(humanoid, ref, "inverse")
+    gravity = _open_loop_hinge_error(humanoid, ref, "gravity")
+    none = _open_loop_hinge_error(humanoid, ref, "none")
+    assert inverse < 0.8 * min(gravity, none), (inverse, gravity, none)
+
+
+def test_an_unknown_torque_feedforward_is_refused(jump_ref):
+    import dataclasses
+
+    from simdiff.physics.controller import MODES, _nominal_controls, with_sensors
+
+    ref, humanoid = jump_ref
+    with pytest.raises(ValueError, match="torque_feedforward"):
+        _nominal_controls(humanoid, with_sensors(humanoid), ref,
+                          dataclasses.replace(MODES["quality"], torque_feedforward="gravity-comp"))
+
+
+def test_leg_noise_grows_with_the_wind_from_the_calm_air_value():
+    from simdiff.physics.controller import MODES, WIND_FULL_NOISE, wind_sigma
+
+    cfg = MODES["quality"]
+    assert wind_sigma(cfg, 0.0) == cfg.sigma_body
+    assert wind_sigma(cfg, WIND_FULL_NOISE) == pytest.approx(cfg.sigma_wind)
+    assert wind_sigma(cfg, 10 * WIND_FULL_NOISE) == pytest.approx(cfg.sigma_wind)  # capped
+    ramp = [wind_sigma(cfg, f) for f in np.linspace(0.0, WIND_FULL_NOISE, 6)]
+    assert all(a < b for a, b in zip(ramp, ramp[1:]))
+    assert wind_sigma(cfg, -3.0) == wind_sigma(cfg, 3.0)
