@@ -67,11 +67,14 @@ class ControllerConfig:
     knots: int = 4
     replan: float = 1.0 / 30.0
     sigma_body: float = 0.1  # with the inverse-dynamics feed-forward the servos need less exploration
-    sigma_wind: float = 0.2  # legs' sigma in a wind of WIND_FULL_NOISE or more (linear in between): see wind_sigma
+    sigma_wind: float = 0.2  # legs' sigma in a wind of WIND_FULL_NOISE or more (linear in between): see in_wind
     sigma_arms: float = 0.03
     sigma_spine: float | None = 0.05  # None: sigma_body
     update: str = "mppi"  # "best": execute the cheapest sample; "mppi": a cost-weighted average of the samples
-    temperature: float = 0.02  # mppi: weights exp(-(c - c_min) / (temperature * (c_median - c_min)))
+    # mppi: weights exp(-(c - c_min) / (temperature * (c_median - c_min))). 0.1 averaged over 3 seeds of two walks,
+    # the hop and the jump: global MPJPE 54 mm (0.02: 70, 0.05: 62, 0.2: 56; 0.5 lost the jump and the hop).
+    temperature: float = 0.1
+    temperature_wind: float = 0.02  # in a wind of WIND_FULL_NOISE or more: see in_wind
     noise: str = "full"  # "full": every actuator; "balance": a low-dimensional subspace of balance strategies
     velocity_feedforward: bool = True
     # "inverse": contact-aware inverse dynamics (inverse_dynamics_torques); "gravity": fixed-base gravity
@@ -261,15 +264,20 @@ def flight_targets(ref: Reference, gravity: float, dt: float) -> np.ndarray:
 WIND_FULL_NOISE = 5.0  # N: total wind force at which the legs explore with ControllerConfig.sigma_wind
 
 
-def wind_sigma(cfg: ControllerConfig, wind_force: float) -> float:
-    """Leg noise for a total horizontal wind force (N): ``sigma_body`` in still air, up to ``sigma_wind``.
+def in_wind(cfg: ControllerConfig, wind_force: float) -> ControllerConfig:
+    """The planner settings for a total horizontal wind force (N): the calm-air ``sigma_body`` and
+    ``temperature`` moved linearly to ``sigma_wind`` and ``temperature_wind`` as the force reaches
+    ``WIND_FULL_NOISE``.
 
-    Rejecting a steady push takes stepping and bracing strategies far from the recorded pose; with the calm-air
-    sigma 0.1 the 9.2 s hop fell in 7-9 of 9 runs at 10 N, with 0.2 in 1 of 9 (2026-12-14). Calm tracking is
-    more accurate with the smaller noise, so the noise grows with the disturbance.
+    Rejecting a steady push takes stepping and bracing strategies far from the recorded pose, found by wide
+    exploration and kept by a greedy choice; calm tracking is more accurate with small noise averaged over many
+    samples. Measured on the 9.2 s hop over 3 seeds (2026-12-14): in 10 N, sigma 0.1 fell in 7-9 of 9 runs and
+    sigma 0.2 in 1 of 9; over the six winds of the benchmark, temperature 0.1 fell in 6 of 18 runs and 0.02 in 2.
     """
     share = min(1.0, abs(float(wind_force)) / WIND_FULL_NOISE)
-    return cfg.sigma_body + share * max(0.0, cfg.sigma_wind - cfg.sigma_body)
+    return dataclasses.replace(
+        cfg, sigma_body=cfg.sigma_body + share * (cfg.sigma_wind - cfg.sigma_body),
+        temperature=cfg.temperature + share * (cfg.temperature_wind - cfg.temperature))
 
 
 MAX_LEAN = 0.1  # m: the most the balance target leans into the wind (beyond it a person would step)
@@ -304,7 +312,7 @@ class Tracker:
 
     def __init__(self, humanoid: Humanoid, ref: Reference, env: Environment, wind_force: np.ndarray,
                  cfg: ControllerConfig, seed: int):
-        self.h, self.ref, self.env, self.cfg = humanoid, ref, env, cfg
+        self.h, self.ref, self.env = humanoid, ref, env
         self.model = with_sensors(humanoid)
         self.rng = np.random.default_rng(seed)
         self.dt = env.timestep
@@ -316,8 +324,8 @@ class Tracker:
         self.wind[self.model.body_mass > 0, :3] = wind_force
         self.wind[0] = 0.0
         total_wind = self.wind[:, :2].sum(axis=0)
-        noise_cfg = dataclasses.replace(cfg, sigma_body=wind_sigma(cfg, float(np.linalg.norm(total_wind))))
-        self.directions = _noise_directions(self.model, noise_cfg)  # (d, nu): noise = z @ directions, z ~ N(0, 1)
+        self.cfg = cfg = in_wind(cfg, float(np.linalg.norm(total_wind)))
+        self.directions = _noise_directions(self.model, cfg)  # (d, nu): noise = z @ directions, z ~ N(0, 1)
         self.sigma = np.maximum(np.sqrt((self.directions ** 2).sum(axis=0)), 1e-3)  # per-actuator noise scale
         self.knot_times = np.linspace(0.0, self.horizon - 1, cfg.knots)
         self.basis = self._basis(np.arange(self.horizon))  # (H, knots) linear interpolation weights

@@ -130,13 +130,15 @@ def test_an_unknown_torque_feedforward_is_refused(jump_ref):
                           dataclasses.replace(MODES["quality"], torque_feedforward="gravity-comp"))
 
 
-def test_leg_noise_grows_with_the_wind_from_the_calm_air_value():
-    from simdiff.physics.controller import MODES, WIND_FULL_NOISE, wind_sigma
+def test_the_planner_explores_wider_and_chooses_greedier_as_the_wind_grows():
+    from simdiff.physics.controller import MODES, WIND_FULL_NOISE, in_wind
 
     cfg = MODES["quality"]
-    assert wind_sigma(cfg, 0.0) == cfg.sigma_body
-    assert wind_sigma(cfg, WIND_FULL_NOISE) == pytest.approx(cfg.sigma_wind)
-    assert wind_sigma(cfg, 10 * WIND_FULL_NOISE) == pytest.approx(cfg.sigma_wind)  # capped
-    ramp = [wind_sigma(cfg, f) for f in np.linspace(0.0, WIND_FULL_NOISE, 6)]
-    assert all(a < b for a, b in zip(ramp, ramp[1:]))
-    assert wind_sigma(cfg, -3.0) == wind_sigma(cfg, 3.0)
+    assert in_wind(cfg, 0.0) == cfg  # still air: the calm-air settings, nothing else changed
+    full = in_wind(cfg, WIND_FULL_NOISE)
+    assert full.sigma_body == pytest.approx(cfg.sigma_wind) and full.temperature == pytest.approx(cfg.temperature_wind)
+    assert in_wind(cfg, 10 * WIND_FULL_NOISE) == full  # capped
+    ramp = [in_wind(cfg, f) for f in np.linspace(0.0, WIND_FULL_NOISE, 6)]
+    assert all(a.sigma_body < b.sigma_body and a.temperature > b.temperature for a, b in zip(ramp, ramp[1:]))
+    assert in_wind(cfg, -3.0) == in_wind(cfg, 3.0)
+    assert in_wind(cfg, 3.0).samples == cfg.samples and in_wind(cfg, 3.0).weights == cfg.weights
