@@ -154,3 +154,22 @@ def test_humanml3d_clip_is_on_the_dataset_floor_already():
     assert as_is["penetration"] == 0.0 and as_is["floating"] > 0
     shifted = physics_metrics([joints], floor="lowest_joint")
     assert {k: shifted[k] for k in ("floating", "sliding")} == {k: as_is[k] for k in ("floating", "sliding")}
+
+
+def test_penetration_by_joint_names_the_lowest_joint_and_adds_up_to_the_pooled_penetration():
+    from simdiff.evaluation.physics_metrics import penetration_by_joint
+
+    squat = clip(4)  # the right toe 25 mm under the floor for two frames, then the pelvis sinks 15 mm for one
+    squat[:2, 11, 1] = -0.025
+    squat[3, 0, 1] = -0.015
+    clips = [squat, contact_clip(), clip(5)]
+    by_joint = penetration_by_joint(clips)
+    assert list(by_joint) == ["right_foot", "pelvis", "left_foot"]  # by penetration, largest first
+    assert by_joint["right_foot"] == {"frames": 2, "penetration": pytest.approx(2 * 20 / 12)}
+    assert by_joint["pelvis"] == {"frames": 1, "penetration": pytest.approx(10 / 12)}
+    assert by_joint["left_foot"]["frames"] == 1
+    pooled = physics_metrics(clips)["penetration"]
+    assert sum(v["penetration"] for v in by_joint.values()) == pytest.approx(pooled)
+    assert penetration_by_joint([clip(3)]) == {}
+    with pytest.raises(InvalidMotionError, match="floor"):
+        penetration_by_joint(clips, floor="mesh")

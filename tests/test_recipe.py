@@ -82,3 +82,24 @@ def test_probe_alpha_writes_what_the_bundling_rule_reads(tmp_path):
     bundle = _bundle_module()
     assert bundle.meets_response(calm) is False
     assert isinstance(bundle.meets_response(full), bool)
+
+
+def test_penetration_breakdown_reports_per_joint_shares_that_add_up(tmp_path, capsys):
+    from tests.evaluation.conftest import write_library
+
+    spec = importlib.util.spec_from_file_location("penetration_breakdown", RECIPES / "penetration_breakdown.py")
+    recipe = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(recipe)
+    data = write_library(tmp_path / "library", {"test": 3})
+    out = tmp_path / "pen.json"
+    assert recipe.main(["simdiff-small", "--data", str(data), "--samples", "2", "--alphas", "0,1",
+                        "--out", str(out)]) == 0
+    result = json.loads(out.read_text())
+    assert result["samples"] == 2 and set(result["alphas"]) == {"0.0", "1.0"}
+    for row in result["alphas"].values():
+        assert sum(v["penetration"] for v in row["by_joint"].values()) == pytest.approx(row["penetration"])
+        assert all(w["penetration"] > 0 for w in row["worst"])
+    assert "| lowest joint | frames | penetration mm |" in capsys.readouterr().out
+    assert recipe.main(["simdiff-small", "--data", str(data), "--alphas", "one"]) == 2
+    assert recipe.main(["simdiff-small", "--data", str(tmp_path / "missing")]) == 2
+    assert "penetration_breakdown:" in capsys.readouterr().err

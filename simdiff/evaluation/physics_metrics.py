@@ -78,6 +78,38 @@ def physics_metrics(motions: Sequence[np.ndarray] | np.ndarray, lengths: Sequenc
     }
 
 
+def penetration_by_joint(motions: Sequence[np.ndarray] | np.ndarray, lengths: Sequence[int] | None = None,
+                         floor: str = "as_is") -> dict[str, dict[str, float]]:
+    """Which joint is the lowest in the penetrating frames: ``{joint name: {"frames": n, "penetration": mm}}``.
+
+    Same frames, tolerance and pooling as :func:`physics_metrics`: ``penetration`` is each joint's share of the
+    pooled penetration (its depth summed over the frames where it is the lowest joint, divided by every valid
+    frame), so the values add up to ``physics_metrics(...)["penetration"]``. Joints never lowest in a penetrating
+    frame are left out; sorted by penetration, largest first. Tells a toe pushed through the floor by a squat
+    from a whole body sunk into it.
+    """
+    from simdiff.skeleton import JOINT_NAMES
+
+    clips = _valid_clips(motions, lengths)
+    if floor not in FLOORS:
+        raise InvalidMotionError(f"penetration_by_joint floor: expected one of {', '.join(FLOORS)}, got {floor!r}")
+    frames = np.zeros(NUM_JOINTS, dtype=np.int64)
+    depth = np.zeros(NUM_JOINTS)
+    total = 0
+    for joints in clips:
+        if floor == "lowest_joint":
+            joints = joints - np.array([0.0, joints[:, :, 1].min(), 0.0])
+        pen = _frame_terms(joints)[0]
+        lowest = joints[:, :, 1].argmin(axis=1)
+        hit = pen > 0
+        np.add.at(frames, lowest[hit], 1)
+        np.add.at(depth, lowest[hit], pen[hit])
+        total += len(pen)
+    order = np.argsort(-depth, kind="stable")
+    return {JOINT_NAMES[j]: {"frames": int(frames[j]), "penetration": float(depth[j] / total)}
+            for j in order if frames[j]}
+
+
 def _frame_terms(joints: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     """Per-frame penetration and floating (T,), per-transition sliding (mm) and skating flags (T-1,)."""
     y = joints[:, :, 1]
