@@ -149,7 +149,7 @@ def _nominal_controls(humanoid: Humanoid, model: mujoco.MjModel, ref: Reference,
                 mujoco.mj_forward(model, data)
                 tau[t] = data.qfrc_bias[humanoid.actuator_dofs]
         limit = model.actuator_forcerange[:, 1]
-        tau = np.clip(tau, -0.5 * limit, 0.5 * limit)
+        tau = np.clip(tau, -FEEDFORWARD_CAP * limit, FEEDFORWARD_CAP * limit)
         spf = ref.steps_per_frame
         times = np.arange(ref.num_steps) / spf
         lo = np.minimum(times.astype(int), ref.num_frames - 1)
@@ -159,6 +159,7 @@ def _nominal_controls(humanoid: Humanoid, model: mujoco.MjModel, ref: Reference,
     return ctrl
 
 
+FEEDFORWARD_CAP = 0.5  # share of each torque limit the feed-forward may use (the planner keeps the rest)
 TORQUE_FEEDFORWARDS = ("inverse", "gravity", "none")
 ACCEL_SMOOTHING = 1.0  # frames: Gaussian sigma on the finite-difference accelerations (mocap jitter)
 MOMENT_ARM = 0.1  # m: contact moments cost like forces at this lever arm (keeps the centre of pressure near the sole)
