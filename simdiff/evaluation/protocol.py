@@ -77,7 +77,8 @@ class EvalConfig:
     seed: int = 0
     split: str = "test"  # "val" to choose a default alpha without touching the test split
     first_sample: bool = True  # time the first sample in a fresh Python process
-    quick: bool = False
+    # Not named ``quick``: a field of that name would take the ``quick`` classmethod below as its default.
+    quick_mode: bool = False
 
     def __post_init__(self) -> None:
         problems = []
@@ -106,7 +107,7 @@ class EvalConfig:
         base = dict(samples=32, replications=1, samplers=("ddim50",), ddpm_samples=32, physdiff_samples=4,
                     tracked_samples=4, alphas=(0.1, 0.5, 1.0), sweep_samples=32, response_seeds=3,
                     jump_prompts=JUMP_PROMPTS[:1], wind_prompts=WIND_PROMPTS[:1], winds=(-10.0, 10.0),
-                    timing_repeats=1, timing_ddpm_steps=5, quick=True)
+                    timing_repeats=1, timing_ddpm_steps=5, quick_mode=True)
         return cls(**{**base, **overrides})
 
 
@@ -153,6 +154,8 @@ class EvalResults:
             return Row(**{**d, "text": text})
 
         config = {k: tuple(v) if isinstance(v, list) else v for k, v in data["config"].items()}
+        if "quick" in config:  # results.json written before the field was renamed
+            config["quick_mode"] = bool(config.pop("quick"))
         return cls(EvalConfig(**config), data["model"], data["data"], [row(r) for r in data["table1"]],
                    [row(r) for r in data["table2"]], data["response"], data["timing"], data["wall_s"],
                    data["machine"])

@@ -324,6 +324,9 @@ def write_report(results: EvalResults, out_dir: str | Path, command: str = "simd
     """Write README.md, the PNG plots and results.json into ``out_dir``; returns the README's path."""
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
+    # The measurements first: a page that fails to render must not cost an hour of measuring
+    # (re-render with ``simdiff-eval --from-results``).
+    (out / RESULTS_FILE).write_text(json.dumps(_jsonable(results.to_dict()), indent=1))
     cfg, model = results.config, results.model
     plots: dict[str, str] = {}
     if results.table2:
@@ -340,7 +343,7 @@ def write_report(results: EvalResults, out_dir: str | Path, command: str = "simd
              f"Made by `{command}` in {total / 60:.1f} min on {results.machine['platform']} "
              f"(torch {results.machine['torch']}, {results.machine['threads']} thread(s), "
              f"GPU: {'yes' if results.machine['gpu'] else 'no'}); "
-             f"{'**quick mode** (ddim50 only, few alphas and seeds)' if cfg.quick else 'full sizes'}, "
+             f"{'**quick mode** (ddim50 only, few alphas and seeds)' if cfg.quick_mode else 'full sizes'}, "
              f"{cfg.samples} samples x {cfg.replications} replication(s) per Table 1 row.",
              f"Data: the `{results.data['split']}` split of `{results.data['root']}` ({results.data['entries']} "
              "captioned entries), scored with the bundled text-motion evaluator (T2M architecture trained on the "
@@ -422,7 +425,6 @@ def write_report(results: EvalResults, out_dir: str | Path, command: str = "simd
               f"Everything measured: [{RESULTS_FILE}]({RESULTS_FILE}).", ""]
     path = out / REPORT_FILE
     path.write_text("\n".join(lines))
-    (out / RESULTS_FILE).write_text(json.dumps(_jsonable(results.to_dict()), indent=1))
     return path
 
 

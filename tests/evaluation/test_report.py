@@ -2,6 +2,7 @@
 tables and plots, finite numbers; the generator's pairing and ordering; the CLI's refusals."""
 from __future__ import annotations
 
+import dataclasses
 import json
 import math
 from pathlib import Path
@@ -172,3 +173,30 @@ def test_cli_help_and_usage_errors(capsys):
     assert exc.value.code == 0 and "simdiff-eval --quick" in capsys.readouterr().out
     assert main(["--quick", "--samples", "40", "--out", "unused"]) == 2
     assert "multiples of 32" in capsys.readouterr().err
+
+
+def test_full_and_quick_configs_are_plain_data():
+    """Every field is data: a field named like a classmethod once took the method as its default, and the full
+    report then failed to serialise its configuration after an hour of measuring."""
+    from simdiff.evaluation.report import _jsonable
+
+    for cfg, quick in ((EvalConfig.full(), False), (EvalConfig.quick(), True), (EvalConfig(), False)):
+        assert cfg.quick_mode is quick
+        assert not any(callable(v) for v in dataclasses.asdict(cfg).values())
+        assert json.loads(json.dumps(_jsonable(cfg)))["quick_mode"] is quick
+
+
+def test_results_json_is_written_before_the_page_and_reads_the_old_key(report, tmp_path, monkeypatch):
+    from simdiff.evaluation import report as report_module
+    from simdiff.evaluation.protocol import EvalResults
+
+    results, _ = report
+    def broken(*args, **kwargs):
+        raise RuntimeError("plotting failed")
+    monkeypatch.setattr(report_module, "plot_timing", broken)
+    with pytest.raises(RuntimeError, match="plotting failed"):
+        write_report(results, tmp_path, command="simdiff-eval --quick (test)")
+    data = json.loads((tmp_path / RESULTS_FILE).read_text())
+    assert EvalResults.from_dict(data).config == results.config
+    data["config"]["quick"] = data["config"].pop("quick_mode")  # a results.json from before the rename
+    assert EvalResults.from_dict(data).config.quick_mode is True
