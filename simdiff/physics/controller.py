@@ -129,6 +129,12 @@ _COMVEL = slice(69, 72)
 _FOOTVEL = slice(72, 84)
 
 
+FEEDFORWARD_CAP = 0.5  # share of each torque limit the feed-forward may use (the planner keeps the rest)
+TORQUE_FEEDFORWARDS = ("inverse", "gravity", "none")
+ACCEL_SMOOTHING = 1.0  # frames: Gaussian sigma on the finite-difference accelerations (mocap jitter)
+MOMENT_ARM = 0.1  # m: contact moments cost like forces at this lever arm (keeps the centre of pressure near the sole)
+
+
 def _nominal_controls(humanoid: Humanoid, model: mujoco.MjModel, ref: Reference, cfg: ControllerConfig) -> np.ndarray:
     """(N, nu) servo targets that track the reference with the configured feed-forward terms."""
     ctrl = ref.hinge_qpos.copy()
@@ -138,16 +144,8 @@ def _nominal_controls(humanoid: Humanoid, model: mujoco.MjModel, ref: Reference,
         raise ValueError(f"ControllerConfig.torque_feedforward: expected one of {TORQUE_FEEDFORWARDS}, "
                          f"got {cfg.torque_feedforward!r}")
     if cfg.torque_feedforward != "none":
-        if cfg.torque_feedforward == "inverse":
-            tau = inverse_dynamics_torques(humanoid, model, ref)
-        else:
-            data = mujoco.MjData(model)
-            tau = np.zeros((ref.num_frames, humanoid.nu))
-            for t, q in enumerate(ref.qpos):
-                data.qpos[:] = q
-                data.qvel[:] = 0.0
-                mujoco.mj_forward(model, data)
-                tau[t] = data.qfrc_bias[humanoid.actuator_dofs]
+        torques = inverse_dynamics_torques if cfg.torque_feedforward == "inverse" else gravity_torques
+        tau = torques(humanoid, model, ref)
         limit = model.actuator_forcerange[:, 1]
         tau = np.clip(tau, -FEEDFORWARD_CAP * limit, FEEDFORWARD_CAP * limit)
         spf = ref.steps_per_frame
@@ -159,10 +157,17 @@ def _nominal_controls(humanoid: Humanoid, model: mujoco.MjModel, ref: Reference,
     return ctrl
 
 
-FEEDFORWARD_CAP = 0.5  # share of each torque limit the feed-forward may use (the planner keeps the rest)
-TORQUE_FEEDFORWARDS = ("inverse", "gravity", "none")
-ACCEL_SMOOTHING = 1.0  # frames: Gaussian sigma on the finite-difference accelerations (mocap jitter)
-MOMENT_ARM = 0.1  # m: contact moments cost like forces at this lever arm (keeps the centre of pressure near the sole)
+def gravity_torques(humanoid: Humanoid, model: mujoco.MjModel, ref: Reference) -> np.ndarray:
+    """(T, nu) fixed-base gravity compensation of each reference pose (``qfrc_bias`` at zero velocity): every limb
+    held up as if it hung from the pelvis. Kept for comparison with :func:`inverse_dynamics_torques`."""
+    data = mujoco.MjData(model)
+    tau = np.zeros((ref.num_frames, humanoid.nu))
+    for t, q in enumerate(ref.qpos):
+        data.qpos[:] = q
+        data.qvel[:] = 0.0
+        mujoco.mj_forward(model, data)
+        tau[t] = data.qfrc_bias[humanoid.actuator_dofs]
+    return tau
 
 
 def inverse_dynamics_torques(humanoid: Humanoid, model: mujoco.MjModel, ref: Reference,
