@@ -50,15 +50,11 @@ def physics_metrics(motions: Sequence[np.ndarray] | np.ndarray, lengths: Sequenc
     ``motions``: a list of (T_i, 22, 3) arrays, a padded (N, T, 22, 3) array, or one (T, 22, 3) clip; ``lengths``
     gives each clip's valid frames (default: all). Every clip needs at least 2 valid frames.
     """
-    clips = _valid_clips(motions, lengths)
-    if floor not in FLOORS:
-        raise InvalidMotionError(f"physics_metrics floor: expected one of {', '.join(FLOORS)}, got {floor!r}")
+    clips = _floored_clips(motions, lengths, floor, "physics_metrics")
     sums = dict.fromkeys(METRICS, 0.0)
     frames = transitions = 0
     per_clip = []
     for joints in clips:
-        if floor == "lowest_joint":
-            joints = joints - np.array([0.0, joints[:, :, 1].min(), 0.0])
         pen, flo, slide, skate = _frame_terms(joints)
         per_clip.append({"penetration": float(pen.mean()), "floating": float(flo.mean()),
                          "sliding": float(slide.mean()), "skating_ratio": float(skate.mean()),
@@ -90,16 +86,12 @@ def penetration_by_joint(motions: Sequence[np.ndarray] | np.ndarray, lengths: Se
     """
     from simdiff.skeleton import JOINT_NAMES
 
-    clips = _valid_clips(motions, lengths)
-    if floor not in FLOORS:
-        raise InvalidMotionError(f"penetration_by_joint floor: expected one of {', '.join(FLOORS)}, got {floor!r}")
+    clips = _floored_clips(motions, lengths, floor, "penetration_by_joint")
     frames = np.zeros(NUM_JOINTS, dtype=np.int64)
     depth = np.zeros(NUM_JOINTS)
     total = 0
     for joints in clips:
-        if floor == "lowest_joint":
-            joints = joints - np.array([0.0, joints[:, :, 1].min(), 0.0])
-        pen = _frame_terms(joints)[0]
+        pen = _penetration(joints[:, :, 1].min(axis=1))
         lowest = joints[:, :, 1].argmin(axis=1)
         hit = pen > 0
         np.add.at(frames, lowest[hit], 1)
@@ -114,7 +106,7 @@ def _frame_terms(joints: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray
     """Per-frame penetration and floating (T,), per-transition sliding (mm) and skating flags (T-1,)."""
     y = joints[:, :, 1]
     h = y.min(axis=1)
-    penetration = 1000.0 * np.maximum(0.0, -(h + CONTACT_TOLERANCE))
+    penetration = _penetration(h)
     floating = 1000.0 * np.maximum(0.0, h - CONTACT_TOLERANCE)
 
     t = np.arange(len(joints) - 1)
@@ -130,6 +122,21 @@ def _frame_terms(joints: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray
     contact = low[:-1] & low[1:]
     skating = (contact & (speed > SKATING_SPEED) & (speed_avg > SKATING_SPEED)).any(axis=1)
     return penetration, floating, sliding, skating.astype(np.float64)
+
+
+def _penetration(lowest: np.ndarray) -> np.ndarray:
+    """Per-frame penetration (mm) from the lowest joint's height (m) at each frame."""
+    return 1000.0 * np.maximum(0.0, -(lowest + CONTACT_TOLERANCE))
+
+
+def _floored_clips(motions, lengths, floor: str, caller: str) -> list[np.ndarray]:
+    """The valid clips, each shifted by its own lowest joint when ``floor == "lowest_joint"``."""
+    clips = _valid_clips(motions, lengths)
+    if floor not in FLOORS:
+        raise InvalidMotionError(f"{caller} floor: expected one of {', '.join(FLOORS)}, got {floor!r}")
+    if floor == "lowest_joint":
+        clips = [j - np.array([0.0, j[:, :, 1].min(), 0.0]) for j in clips]
+    return clips
 
 
 def _valid_clips(motions, lengths) -> list[np.ndarray]:
