@@ -1,4 +1,5 @@
-"""``simdiff-dataset``: build the built-in motion library, or a simulator-augmented dataset from any source.
+"""``simdiff-dataset``: build the built-in motion library, a simulator-augmented dataset from any source, or one
+folder from several.
 
 Examples:
   simdiff-dataset library --out datasets/library                    # 2,000 clips, seed 0
@@ -6,6 +7,7 @@ Examples:
   simdiff-dataset augment datasets/library --out datasets/binary --setting binary
   simdiff-dataset augment datasets/library --out datasets/diverse --setting diverse --conditions 30 --mode fast
   simdiff-dataset augment HumanML3D/ --out aug --setting diverse --ray ray://head:10001   # on a Ray cluster
+  simdiff-dataset merge datasets/aug_jumps datasets/aug_everyday --out datasets/aug_all     # one folder of both
   simdiff-dataset sheet --out docs/library_families.png                          # contact sheet of every family
 """
 from __future__ import annotations
@@ -46,6 +48,10 @@ def _parser() -> argparse.ArgumentParser:
     aug.add_argument("--workers", type=int, default=None, help="local processes (default: CPU count)")
     aug.add_argument("--ray", nargs="?", const="local", default=None, metavar="ADDRESS",
                      help="run on a Ray cluster at ADDRESS (without ADDRESS: the local Ray, started if none runs)")
+    merge = sub.add_parser("merge", help="one dataset folder holding the clips and splits of several")
+    merge.add_argument("sources", nargs="+", help="dataset folders with the same Mean/Std and distinct clip ids")
+    merge.add_argument("--out", required=True, help="output folder (must not exist, or be empty)")
+    merge.add_argument("--copy", action="store_true", help="copy every file (default: hard links where possible)")
     sheet = sub.add_parser("sheet", help="render a contact sheet PNG of every library family")
     sheet.add_argument("--out", required=True)
     sheet.add_argument("--seed", type=int, default=0)
@@ -65,6 +71,10 @@ def main(argv: list[str] | None = None) -> int:
             from simdiff.data.library.sheet import contact_sheet
 
             summary = {"png": str(contact_sheet(args.out, seed=args.seed))}
+        elif args.command == "merge":
+            from simdiff.data.merge import merge_datasets
+
+            summary = merge_datasets(args.sources, args.out, copy=args.copy)
         else:
             from simdiff.data.augment import AugmentConfig, augment
 
