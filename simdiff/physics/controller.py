@@ -20,8 +20,11 @@ assist is switched on (off by default, its impulse always reported).
 """
 from __future__ import annotations
 
+import contextlib
 import dataclasses
 import logging
+import threading
+from typing import Iterator
 
 import mujoco
 import mujoco.rollout
@@ -536,7 +539,43 @@ class Tracker:
                        diverged_at=diverged_at, assist_impulse=self.assist_impulse, replans=replans)
 
 
+_warning_lock = threading.Lock()
+_warning_users = 0
+_previous_warning_handler = None
+
+
+def _log_engine_warning(message: str) -> None:
+    log.debug("MuJoCo: %s", message)
+
+
+@contextlib.contextmanager
+def engine_warnings_logged() -> Iterator[None]:
+    """Route MuJoCo's warnings to this module's logger (DEBUG) instead of stderr and ./MUJOCO_LOG.TXT.
+
+    Sampled rollouts that blow up are part of predictive sampling: MuJoCo warns and resets them, the planner gives
+    them infinite cost, and a divergence of the executed rollout is reported in the Projection's ``reason``. Left
+    alone, MuJoCo prints every such warning and appends it to MUJOCO_LOG.TXT in the caller's working directory
+    (a hot folder's daemon, a user's project). Process-wide while any tracker runs; the handler found before is
+    restored when the last one ends.
+    """
+    global _warning_users, _previous_warning_handler
+    with _warning_lock:
+        if _warning_users == 0:
+            _previous_warning_handler = mujoco.get_mju_user_warning()
+            mujoco.set_mju_user_warning(_log_engine_warning)
+        _warning_users += 1
+    try:
+        yield
+    finally:
+        with _warning_lock:
+            _warning_users -= 1
+            if _warning_users == 0:
+                mujoco.set_mju_user_warning(_previous_warning_handler)
+                _previous_warning_handler = None
+
+
 def track(humanoid: Humanoid, ref: Reference, env: Environment, wind_force: np.ndarray,
           cfg: ControllerConfig, seed: int = 0) -> Rollout:
     """Simulate the humanoid tracking ``ref`` under ``env``; see the module docstring."""
-    return Tracker(humanoid, ref, env, wind_force, cfg, seed).run()
+    with engine_warnings_logged():
+        return Tracker(humanoid, ref, env, wind_force, cfg, seed).run()

@@ -142,3 +142,28 @@ def test_the_planner_explores_wider_and_chooses_greedier_as_the_wind_grows():
     assert all(a.sigma_body < b.sigma_body and a.temperature > b.temperature for a, b in zip(ramp, ramp[1:]))
     assert in_wind(cfg, -3.0) == in_wind(cfg, 3.0)
     assert in_wind(cfg, 3.0).samples == cfg.samples and in_wind(cfg, 3.0).weights == cfg.weights
+
+
+def test_engine_warnings_go_to_the_log_not_to_stderr_or_a_file(tmp_path, monkeypatch, capfd, caplog):
+    """Diverging sample rollouts are expected; MuJoCo's own warning about them must not reach the console or
+    ./MUJOCO_LOG.TXT of the caller, and the handler found before is restored."""
+    import logging
+
+    import mujoco
+
+    from simdiff.physics.controller import engine_warnings_logged
+
+    monkeypatch.chdir(tmp_path)
+    model = mujoco.MjModel.from_xml_string(
+        '<mujoco><worldbody><body><freejoint/><geom size="0.1"/></body></worldbody></mujoco>')
+    data = mujoco.MjData(model)
+    before = mujoco.get_mju_user_warning()
+    with caplog.at_level(logging.DEBUG, logger="simdiff.physics.controller"):
+        with engine_warnings_logged(), engine_warnings_logged():  # nested, as concurrent trackers are
+            data.qvel[:] = 1e30
+            mujoco.mj_step(model, data)
+    assert data.warning[mujoco.mjtWarning.mjWARN_BADQVEL].number >= 1  # MuJoCo did warn
+    assert "simulation is unstable" in caplog.text
+    assert "unstable" not in capfd.readouterr().err
+    assert not (tmp_path / "MUJOCO_LOG.TXT").exists()
+    assert mujoco.get_mju_user_warning() is before
