@@ -113,7 +113,7 @@ def train_command(data: Path, out: Path, minutes: float, steps: int, threads: in
             "--latent-dim", "256", "--layers", "4", "--ff-size", "512", "--heads", "4", "--batch-size", "16",
             "--pad-to", "batch", "--max-frames", "120", "--min-frames", "24", "--steps", str(steps),
             "--max-minutes", str(minutes), "--lr", "2e-4", "--ema", "0.999", "--checkpoint-minutes", "5",
-            "--log-every", "25", "--threads", str(threads), "--precision", "bf16", "--meta", json.dumps(meta)]
+            "--log-every", "25", "--threads", str(threads), "--precision", "auto", "--meta", json.dumps(meta)]
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -165,6 +165,7 @@ def generate(prompt: str, gravity: float = -9.81, wind: Sequence[float] = (0.0, 
     and the request's text, gravity, wind, alpha and seed; ``meta`` names the model, sampler and sample index.
     """
     from simdiff.diffusion import make_sampler, parse_sampler_name, sample
+    from simdiff.diffusion.sampling import resolve_precision
     from simdiff.model.config import check_alpha
     from simdiff.motion import features_to_joints
     from simdiff.text import check_prompt
@@ -199,6 +200,7 @@ def generate(prompt: str, gravity: float = -9.81, wind: Sequence[float] = (0.0, 
     denoiser = CFGDenoiser(net, text, phi=phi, alpha=alpha_used, guidance=guidance)
     generator = torch.Generator().manual_seed(seed)
     shape = (num_samples, net.backbone_config.njoints, net.backbone_config.nfeats, frames)
+    precision = resolve_precision(precision, "cpu", "precision")  # the model runs on the CPU here
     start = time.perf_counter()
     x = sample(denoiser, shape, chain, generator=generator, progress=progress, precision=precision)
     wall = time.perf_counter() - start

@@ -30,6 +30,7 @@ from torch import nn
 from torch.utils.data import DataLoader, DistributedSampler
 
 from simdiff.diffusion import GaussianDiffusion, ScheduleConfig
+from simdiff.diffusion.sampling import PRECISION_CHOICES, resolve_precision
 from simdiff.errors import ConfigError, DatasetError
 from simdiff.model.checkpoint import load_checkpoint, save_checkpoint
 from simdiff.model.config import AdapterConfig, BackboneConfig
@@ -88,8 +89,8 @@ class TrainConfig:
             raise ConfigError("init_from: adapter training needs the backbone checkpoint to start from")
         if self.pad_to not in PAD_MODES:
             raise ConfigError(f"pad_to: expected one of {', '.join(PAD_MODES)}, got {self.pad_to!r}")
-        if self.precision not in ("fp32", "bf16"):
-            raise ConfigError(f"precision: expected fp32 or bf16, got {self.precision!r}")
+        if self.precision not in PRECISION_CHOICES:
+            raise ConfigError(f"precision: expected one of {', '.join(PRECISION_CHOICES)}, got {self.precision!r}")
         for name in ("steps", "batch_size", "log_every", "min_frames", "max_frames"):
             value = getattr(self, name)
             if isinstance(value, bool) or not isinstance(value, int) or value < 1:
@@ -232,7 +233,9 @@ def train(config: TrainConfig, progress: Callable[[int, int, float], Any] | None
         net = nn.parallel.DistributedDataParallel(model, device_ids=[local_rank] if device.type == "cuda" else None)
     model.train()
     mean_std = (dataset.mean, dataset.std)
-    autocast = torch.autocast(device_type=device.type, dtype=torch.bfloat16, enabled=config.precision == "bf16")
+    precision = resolve_precision(config.precision, device)  # "auto": bf16 only where the device has it natively
+    log.info("precision %s on %s", precision, device)
+    autocast = torch.autocast(device_type=device.type, dtype=torch.bfloat16, enabled=precision == "bf16")
 
     bar = None
     if rank == 0:

@@ -306,3 +306,21 @@ def test_bf16_autocast_path_stays_close_to_fp32():
     assert runs["bf16"].dtype == torch.float32
     err = (runs["bf16"] - runs["fp32"]).abs().max().item()
     assert 0 < err < 0.05 * runs["fp32"].abs().max().item()
+
+
+def test_auto_precision_is_bf16_only_where_the_device_has_it_natively(monkeypatch, caplog):
+    from simdiff.diffusion import sampling
+
+    for native, expected in ((True, "bf16"), (False, "fp32")):
+        monkeypatch.setattr(sampling, "native_bf16", lambda device, native=native: native)
+        assert sampling.resolve_precision("auto", "cpu") == expected
+        assert sampling.resolve_precision("fp32", "cpu") == "fp32"
+    with caplog.at_level("WARNING", logger="simdiff.diffusion.sampling"):
+        assert sampling.resolve_precision("bf16", "cpu") == "bf16"  # asked for: kept, but said to be slow
+    assert "no native bf16" in caplog.text
+    with pytest.raises(ConfigError, match="fp32, bf16, auto"):
+        sampling.resolve_precision("fp16", "cpu")
+    # this machine's answer is a plain bool from torch's own CPU probes
+    assert isinstance(sampling.native_bf16("cpu"), bool)
+    x = sample(lambda x, t: 0.5 * x, (2, 3), "ddim:5", torch.Generator().manual_seed(0), precision="auto")
+    assert x.dtype == torch.float32 and torch.isfinite(x).all()

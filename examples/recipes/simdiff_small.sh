@@ -12,7 +12,8 @@
 # average 8-9 (a smoke run of this script: CLIPS=60 BACKBONE_STEPS=20 ADAPTER_STEPS=10 AUG_LIMIT=6 AUG_CONDITIONS=1).
 #   1. library     simdiff-dataset library (2,000 clips, 25 families)                     ~2 min (6 s for 60)
 #   2. backbone    simdiff-train, MDM recipe, MiniLM text, d256/4 layers/ff512, 6 s      <= 240 min
-#                  windows, batch 32, bf16: ~0.5-1 s/step unloaded, 3.9 s/step measured under load, so the
+#                  windows, batch 32, bf16 where the CPU has it natively (--precision auto; AMX or AVX512-BF16,
+#                  else fp32, as emulated bf16 was 17x slower): ~0.5-1 s/step unloaded, 3.9 s/step under load, so the
 #                  cap, not BACKBONE_STEPS, ends it on a busy machine
 #   3. augment     simdiff-dataset augment --setting diverse (one parameter changed at a   ~300 min unloaded
 #                  time) on train + val, AUG_CONDITIONS per clip, fast controller mode: 6.3 s per rollout per
@@ -75,7 +76,7 @@ stage backbone "$PY" -m simdiff.cli.train --data "$RUN/library" --out "$RUN/back
   --latent-dim 256 --layers 4 --ff-size 512 --heads 4 --text-encoder all-minilm-l6-v2 \
   --batch-size 32 --pad-to batch --max-frames 120 --min-frames 24 --lr 2e-4 --ema 0.999 \
   --steps "$BACKBONE_STEPS" --max-minutes "$BACKBONE_MAX_MINUTES" --checkpoint-minutes "$CHECKPOINT_MINUTES" \
-  --precision bf16 --threads "$THREADS" --meta '{"recipe": "examples/recipes/simdiff_small.sh", "stage": "backbone"}'
+  --precision auto --threads "$THREADS" --meta '{"recipe": "examples/recipes/simdiff_small.sh", "stage": "backbone"}'
 
 aug_args=(--setting diverse --conditions "$AUG_CONDITIONS" --mode "$AUG_MODE" --dl2-space "$DL2_SPACE"
           --workers "$WORKERS")
@@ -91,7 +92,7 @@ stage adapters "$PY" -m simdiff.cli.train --mode adapters --data "$RUN/diverse" 
   --init-from "$RUN/backbone/model.pt" --sim-encoder continuous --placement after --default-alpha 1.0 \
   --batch-size 32 --pad-to batch --max-frames 120 --min-frames 24 --lr 1e-4 \
   --steps "$ADAPTER_STEPS" --max-minutes "$ADAPTER_MAX_MINUTES" --checkpoint-minutes "$CHECKPOINT_MINUTES" \
-  --precision bf16 --threads "$THREADS" --meta '{"recipe": "examples/recipes/simdiff_small.sh", "stage": "adapters"}'
+  --precision auto --threads "$THREADS" --meta '{"recipe": "examples/recipes/simdiff_small.sh", "stage": "adapters"}'
 
 stage alpha "$PY" -m simdiff.cli.eval --quick --split val --model "$RUN/adapters/model.pt" --data "$RUN/library" \
   --alphas 0.01,0.05,0.1,0.2,0.3,0.4,0.5,0.6,0.7,0.8,0.9,1.0 --out "$RUN/alpha_val" --threads "$THREADS"

@@ -53,7 +53,8 @@ def build_parser() -> argparse.ArgumentParser:
                    help="pad batches to 196 frames (MDM) or crop to the batch's longest clip (faster)")
     p.add_argument("--min-frames", type=int, default=40, help="shortest clip kept (MDM: 40)")
     p.add_argument("--max-frames", type=int, default=196, help="longest training window (MDM: 196)")
-    p.add_argument("--precision", choices=("fp32", "bf16"), default="fp32")
+    p.add_argument("--precision", choices=("fp32", "bf16", "auto"), default="fp32",
+                   help="bf16 autocast is fast only on GPUs and on CPUs with AMX or AVX512-BF16; auto picks it there")
     p.add_argument("--num-workers", type=int, default=0)
     p.add_argument("--threads", type=int, help="torch CPU threads")
     p.add_argument("--resume", action="store_true", help="continue from OUT/train_state.pt")

@@ -8,6 +8,7 @@ start from the same noise and get the same draws, which isolates the condition's
 from __future__ import annotations
 
 import contextlib
+import logging
 from typing import Any, Callable, Mapping, Sequence
 
 import torch
@@ -22,6 +23,38 @@ Denoiser = Callable[[torch.Tensor, torch.Tensor], torch.Tensor]
 X0Hook = Callable[[torch.Tensor, int, int], "torch.Tensor | None"]
 
 PRECISIONS: tuple[str, ...] = ("fp32", "bf16")
+#: What a caller may ask for: a precision, or "auto" = bf16 where the device computes it natively, else fp32.
+PRECISION_CHOICES: tuple[str, ...] = (*PRECISIONS, "auto")
+
+log = logging.getLogger(__name__)
+
+
+def native_bf16(device: torch.device | str) -> bool:
+    """Whether ``device`` computes bfloat16 matmuls natively: a CUDA GPU with bf16, or a CPU with AMX or AVX512-BF16.
+
+    Elsewhere autocast emulates bf16 and is far slower than fp32: on an AVX2-only CPU an adapter training step
+    took 8.6 s in bf16 against 0.5 s in fp32 (2 threads, batch 16, 120 frames).
+    """
+    device = torch.device(device)
+    if device.type == "cuda":
+        return torch.cuda.is_bf16_supported()
+    if device.type == "cpu":
+        checks = ("_is_amx_tile_supported", "_is_avx512_bf16_supported")  # torch.cpu's own probes
+        return any(bool(getattr(torch.cpu, name, lambda: False)()) for name in checks)
+    return False
+
+
+def resolve_precision(precision: str, device: torch.device | str, what: str = "precision") -> str:
+    """``precision`` ("fp32", "bf16" or "auto") as the one to run on ``device``; bf16 where it is emulated is
+    kept (the caller asked for it) with a warning that it is slow."""
+    if precision not in PRECISION_CHOICES:
+        raise ConfigError(f"{what}: expected one of {', '.join(PRECISION_CHOICES)}, got {precision!r}")
+    if precision == "auto":
+        return "bf16" if native_bf16(device) else "fp32"
+    if precision == "bf16" and not native_bf16(device):
+        log.warning("%s: bf16 on %s, which has no native bf16 (no AMX or AVX512-BF16 on a CPU): autocast emulates "
+                    "it, often 10x slower than fp32; use fp32 or auto", what, torch.device(device))
+    return precision
 
 
 def sample(denoiser: Denoiser, shape: Sequence[int], sampler: str | Sampler = "ddim50",
@@ -39,11 +72,10 @@ def sample(denoiser: Denoiser, shape: Sequence[int], sampler: str | Sampler = "d
     """
     if not isinstance(sampler, Sampler):
         sampler = make_sampler(sampler, schedule, eta)
-    if precision not in PRECISIONS:
-        raise ConfigError(f"sample precision: expected one of {', '.join(PRECISIONS)}, got {precision!r}")
     shape = tuple(int(s) for s in shape)
     gen_device = generator.device if generator is not None else torch.device("cpu")
     device = torch.device(device) if device is not None else gen_device
+    precision = resolve_precision(precision, device, "sample precision")
 
     def draw() -> torch.Tensor:
         return torch.randn(shape, generator=generator, device=gen_device, dtype=torch.float32).to(device)

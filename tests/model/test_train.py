@@ -67,6 +67,9 @@ def test_adapter_training_without_phi_is_refused(tiny_dataset, tiny_backbone_fil
                           init_from=str(tiny_backbone_file), steps=1, **TINY_TRAIN))
     with pytest.raises(ConfigError, match="init_from"):
         TrainConfig(data="d", out_dir="o", mode="adapters")
+    with pytest.raises(ConfigError, match="precision: expected one of fp32, bf16, auto"):
+        TrainConfig(data="d", out_dir="o", precision="fp16")
+    assert TrainConfig(data="d", out_dir="o", precision="auto").precision == "auto"  # resolved on the device
 
 
 def test_backbone_run_writes_checkpoint_loss_curve_and_resumes(tiny_dataset, tmp_path):
