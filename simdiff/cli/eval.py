@@ -6,6 +6,7 @@ Examples:
   simdiff-eval --model runs/adapters/model.pt --samples 96 --replications 3 --out /tmp/eval
   simdiff-eval --model simdiff-small --data /path/to/HumanML3D --out eval_hml3d
   simdiff-eval --from-results docs/eval/quick/results.json --out docs/eval/quick   # re-render only
+  simdiff-eval --out docs/eval/full --resume             # go on after an interruption (keeps finished rows)
 
 Writes OUT/README.md (Table 1 and 2 analogues beside the paper's rows, environment-response plots, inference
 time as side-by-side ratios, every target of the bundled-model issue with its gap and cause), the PNG plots and
@@ -14,10 +15,16 @@ OUT/results.json. Timings are medians of repeats in one run; read them as ratios
 from __future__ import annotations
 
 import argparse
+import json
 import logging
 import os
 import shlex
+import shutil
 import sys
+from pathlib import Path
+
+#: Where a run keeps its finished rows and sections until the report is written (``--resume`` goes on from them).
+PARTS_DIR = ".partial"
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -34,6 +41,8 @@ def build_parser() -> argparse.ArgumentParser:
                                     "--quick: 0.1,0.5,1)")
     p.add_argument("--split", default="test", help="dataset split to evaluate on (val: to choose alpha)")
     p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--resume", action="store_true",
+                   help="go on from the parts an interrupted run of the same evaluation left in OUT/.partial")
     p.add_argument("--from-results", metavar="JSON", help="re-render OUT from a results.json; measure nothing")
     p.add_argument("--threads", type=int, default=1, help="torch CPU threads (1: steadiest on a shared machine)")
     return p
@@ -62,23 +71,24 @@ def main(argv: list[str] | None = None) -> int:
             print(f"simdiff-eval: --alphas: expected comma-separated numbers, got {args.alphas!r}", file=sys.stderr)
             return 2
     try:
+        out = args.out or ("docs/eval/quick" if args.quick else "docs/eval/full")
+        parts = Path(out) / PARTS_DIR
         if args.from_results:
-            import json
-            from pathlib import Path
-
             from simdiff.evaluation.protocol import EvalResults
 
             results = EvalResults.from_dict(json.loads(Path(args.from_results).read_text()))
         else:
             config = EvalConfig.quick(**overrides) if args.quick else EvalConfig.full(**overrides)
-            results = run_evaluation(args.model, args.data, config, progress=log.info)
-        out = args.out or ("docs/eval/quick" if args.quick else "docs/eval/full")
+            results = run_evaluation(args.model, args.data, config, progress=log.info, parts=parts,
+                                     resume=args.resume)
         command = ("simdiff-eval " + shlex.join(argv if argv is not None else sys.argv[1:])).strip()
         if args.from_results:
             command = results.machine.get("command", "simdiff-eval") + " (re-rendered by " + command + ")"
         else:
             results.machine["command"] = command
         path = write_report(results, out, command=command)
+        if not args.from_results:
+            shutil.rmtree(parts, ignore_errors=True)  # the report holds it all now
     except SimDiffError as exc:
         print(f"simdiff-eval: {exc}", file=sys.stderr)
         return 2

@@ -20,8 +20,13 @@ near the draws' mean length instead of the 196-frame maximum.
 from __future__ import annotations
 
 import dataclasses
+import json
 import logging
+import os
+import pickle
 import platform
+import re
+import shutil
 import time
 from pathlib import Path
 from typing import Any, Callable, Sequence
@@ -291,11 +296,47 @@ def _summaries(per_rep: list[dict[str, float]]) -> dict[str, tm.Estimate] | None
     return {k: tm.summarize([r[k] for r in per_rep]) for k in per_rep[0]}
 
 
+class _Parts:
+    """The finished parts of one evaluation (each table row, each section) in a folder, so that a run stopped
+    part-way (a session's end, Ctrl-C) can go on where it stopped. Parts are pickles (exact: numpy scalars, NaN,
+    float keys survive), each written beside and renamed, never half a file; ``run.json`` records what was being
+    measured (configuration, model, data), and resuming with anything else is refused."""
+
+    def __init__(self, folder: Path, fingerprint: dict[str, Any], resume: bool) -> None:
+        from simdiff.data.folder import write_json
+
+        self.folder = Path(folder)
+        stamp = self.folder / "run.json"
+        wanted = json.loads(json.dumps(fingerprint, default=str, sort_keys=True))
+        if resume and self.folder.is_dir():
+            found = json.loads(stamp.read_text()) if stamp.is_file() else None
+            if found != wanted:
+                raise ConfigError(f"resume: {self.folder} holds parts of another evaluation (other model, data or "
+                                  f"sizes); delete it, or run without --resume to start again")
+        else:
+            shutil.rmtree(self.folder, ignore_errors=True)
+        write_json(stamp, wanted)
+
+    def _path(self, name: str) -> Path:
+        return self.folder / (re.sub(r"[^A-Za-z0-9.=-]+", "_", name) + ".pkl")
+
+    def get(self, name: str) -> Any:
+        path = self._path(name)
+        return pickle.loads(path.read_bytes()) if path.is_file() else None
+
+    def put(self, name: str, value: Any) -> None:
+        path = self._path(name)
+        tmp = path.with_name(f".{path.name}.tmp")
+        tmp.write_bytes(pickle.dumps(value))
+        os.replace(tmp, path)
+
+
 class _Run:
     def __init__(self, loaded: Any, data: Path, config: EvalConfig, evaluator: Any,
-                 progress: Callable[[str], Any] | None) -> None:
+                 progress: Callable[[str], Any] | None, parts: "_Parts | None" = None) -> None:
         from simdiff.evaluation.t2m_dataset import CaptionedMotions
 
+        self.parts = parts
         self.cfg = config
         self.loaded = loaded
         self.gen = Generator(loaded, config.guidance, config.chunk)
@@ -313,6 +354,17 @@ class _Run:
 
     def _row(self, method: str, sampler: str | None, alpha: float | None, n: int, reps: int,
              physdiff: bool = False, track: bool = True) -> Row:
+        name = f"row {method} {sampler} {alpha} {n}x{reps}{' projected' if physdiff else ''}{'' if track else ' untracked'}"
+        if self.parts is not None and (done := self.parts.get(name)) is not None:
+            self.progress(f"table: {method} {sampler or ''} alpha={alpha}: measured earlier, kept")
+            return done
+        row = self._measure_row(method, sampler, alpha, n, reps, physdiff, track)
+        if self.parts is not None:
+            self.parts.put(name, row)
+        return row
+
+    def _measure_row(self, method: str, sampler: str | None, alpha: float | None, n: int, reps: int,
+                     physdiff: bool, track: bool) -> Row:
         self.progress(f"table: {method} {sampler or ''} alpha={alpha}")
         per_rep, all_joints, wall = [], [], 0.0
         projections, skipped = self.gen.projections, self.gen.skipped_projections
@@ -486,8 +538,14 @@ def first_sample_seconds(model: Any) -> float:
 
 
 def run_evaluation(model: Any = None, data: str | Path = "datasets/library", config: EvalConfig | None = None,
-                   evaluator: Any = None, progress: Callable[[str], Any] | None = None) -> EvalResults:
-    """Run every measurement of the report for ``model`` (name, path or LoadedModel; None = bundled default)."""
+                   evaluator: Any = None, progress: Callable[[str], Any] | None = None,
+                   parts: str | Path | None = None, resume: bool = False) -> EvalResults:
+    """Run every measurement of the report for ``model`` (name, path or LoadedModel; None = bundled default).
+
+    ``parts``: a folder where each finished row and section is kept as it completes; with ``resume`` the parts
+    already there (of the same configuration, model and data) are taken instead of measured again. The timing
+    section is one part: its ratios are always measured side by side in one go.
+    """
     from simdiff.generation import LoadedModel, load_model
 
     config = config or EvalConfig.full()
@@ -496,14 +554,25 @@ def run_evaluation(model: Any = None, data: str | Path = "datasets/library", con
 
         evaluator = load_evaluator()
     loaded = model if isinstance(model, LoadedModel) else load_model(model)
-    run = _Run(loaded, Path(data), config, evaluator, progress)
+    store = None
+    if parts is not None:
+        fingerprint = {"config": dataclasses.asdict(config), "model": loaded.name, "meta": loaded.checkpoint.meta,
+                       "data": str(data)}
+        store = _Parts(Path(parts), fingerprint, resume)
+    run = _Run(loaded, Path(data), config, evaluator, progress, store)
     walls: dict[str, float] = {}
 
     def timed(name: str, fn: Callable[[], Any]) -> Any:
+        if store is not None and (done := store.get(f"section {name}")) is not None:
+            value, walls[name] = done
+            log.info("%s measured earlier, kept", name)
+            return value
         start = time.perf_counter()
         value = fn()
         walls[name] = round(time.perf_counter() - start, 1)
         log.info("%s done in %.1f s", name, walls[name])
+        if store is not None:
+            store.put(f"section {name}", (value, walls[name]))
         return value
 
     table1 = timed("table1", run.table1)

@@ -200,3 +200,26 @@ def test_results_json_is_written_before_the_page_and_reads_the_old_key(report, t
     assert EvalResults.from_dict(data).config == results.config
     data["config"]["quick"] = data["config"].pop("quick_mode")  # a results.json from before the rename
     assert EvalResults.from_dict(data).config.quick_mode is True
+
+
+def test_an_interrupted_run_resumes_from_its_parts(tiny_model, tiny_library, tmp_path):
+    """Every finished row and section is kept as it completes; --resume measures only what is missing, and
+    gives the same results; parts of another evaluation are refused."""
+    config = EvalConfig.quick(physdiff_samples=1, tracked_samples=0, alphas=(0.5,), response_seeds=2, chunk=32,
+                              first_sample=False)
+    parts = tmp_path / ".partial"
+    first = run_evaluation(tiny_model, tiny_library, config, parts=parts)
+    kept = sorted(p.name for p in parts.glob("*.pkl"))
+    assert any(n.startswith("row_simdiff") for n in kept) and "section_timing.pkl" in kept
+    # as if stopped during Table 2: its last row and everything after are missing
+    for name in ("section_table2.pkl", "section_response.pkl", "section_timing.pkl"):
+        (parts / name).unlink()
+    (parts / "row_simdiff_ddim50_0.5_32x1_untracked.pkl").unlink()
+    messages: list[str] = []
+    again = run_evaluation(tiny_model, tiny_library, config, progress=messages.append, parts=parts, resume=True)
+    measured = [m for m in messages if m.startswith("table:") and not m.endswith("kept")]
+    assert measured == ["table: simdiff ddim50 alpha=0.5"]
+    assert again.to_dict()["table1"] == first.to_dict()["table1"]
+    assert [r.physics for r in again.table2] == [r.physics for r in first.table2]  # same noise, same motions
+    with pytest.raises(ConfigError, match="another evaluation"):
+        run_evaluation(tiny_model, tiny_library, dataclasses.replace(config, seed=1), parts=parts, resume=True)
