@@ -354,7 +354,8 @@ class _Run:
 
     def _row(self, method: str, sampler: str | None, alpha: float | None, n: int, reps: int,
              physdiff: bool = False, track: bool = True) -> Row:
-        name = f"row {method} {sampler} {alpha} {n}x{reps}{' projected' if physdiff else ''}{'' if track else ' untracked'}"
+        name = (f"row {method} {sampler} {alpha} {n}x{reps}"
+                f"{' projected' if physdiff else ''}{'' if track else ' untracked'}")
         if self.parts is not None and (done := self.parts.get(name)) is not None:
             self.progress(f"table: {method} {sampler or ''} alpha={alpha}: measured earlier, kept")
             return done
