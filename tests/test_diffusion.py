@@ -315,9 +315,11 @@ def test_auto_precision_is_bf16_only_where_the_device_has_it_natively(monkeypatc
         monkeypatch.setattr(sampling, "native_bf16", lambda device, native=native: native)
         assert sampling.resolve_precision("auto", "cpu") == expected
         assert sampling.resolve_precision("fp32", "cpu") == "fp32"
+    monkeypatch.setattr(sampling, "_warned_emulated", set())
     with caplog.at_level("WARNING", logger="simdiff.diffusion.sampling"):
         assert sampling.resolve_precision("bf16", "cpu") == "bf16"  # asked for: kept, but said to be slow
-    assert "no native bf16" in caplog.text
+        assert sampling.resolve_precision("bf16", "cpu") == "bf16"
+    assert caplog.text.count("no native bf16") == 1  # once per device, not once per call
     with pytest.raises(ConfigError, match="fp32, bf16, auto"):
         sampling.resolve_precision("fp16", "cpu")
     # this machine's answer is a plain bool from torch's own CPU probes

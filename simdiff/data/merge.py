@@ -44,8 +44,6 @@ def merge_datasets(sources: Sequence[str | Path], out: str | Path, *, copy: bool
         raise ConfigError(f"sources: a folder is named twice: {[str(s) for s in srcs]}")
     if out.exists() and (not out.is_dir() or any(out.iterdir())):
         raise DatasetError(f"out: {out} exists and is not empty; merge writes a new folder")
-    if out.resolve() in resolved:
-        raise ConfigError(f"out: {out} is one of the sources")
     for src in srcs:
         if not src.is_dir():
             raise DatasetError(f"sources: dataset folder {src} does not exist")
