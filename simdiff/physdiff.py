@@ -132,13 +132,19 @@ def physdiff_sample(denoiser: Callable[[torch.Tensor, torch.Tensor], torch.Tenso
                     require_tracked: bool = False, progress: Callable[[int, int], Any] | None = None,
                     **sample_kwargs: Any) -> tuple[torch.Tensor, PhysicsProjectionHook]:
     """Sample with PhysDiff's projection at ``steps`` (default :func:`projection_steps`); returns the final
-    normalised sample and the hook (its ``records`` and ``projection_seconds`` report each projection)."""
+    normalised sample and the hook (its ``records`` and ``projection_seconds`` report each projection).
+    ``sample_kwargs`` go to :func:`simdiff.diffusion.sample`; its ``start`` may be a state of the plain chain at an
+    index no lower than any projection step (the two chains are the same until the first projection)."""
     if not isinstance(sampler, Sampler):
         sampler = make_sampler(sampler)
     steps = projection_steps(sampler) if steps is None else tuple(steps)
     bad = [s for s in steps if not 0 <= int(s) < sampler.num_steps]
     if bad:
         raise ConfigError(f"PhysDiff steps: {bad} are not steps of {sampler.name!r} (0..{sampler.num_steps - 1})")
+    start = sample_kwargs.get("start")
+    if start is not None and any(int(s) > start.index for s in steps):
+        raise ConfigError(f"PhysDiff start: a chain state at index {start.index} skips the projection steps "
+                          f"{sorted(int(s) for s in steps if int(s) > start.index)}")
     hook = PhysicsProjectionHook(env, mean, std, steps, lengths=lengths, mode=mode, seed=seed,
                                  require_tracked=require_tracked)
     out = sample(denoiser, shape, sampler, generator, progress=progress, x0_hook=hook, **sample_kwargs)

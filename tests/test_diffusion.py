@@ -8,8 +8,8 @@ import pytest
 import torch
 
 from simdiff.diffusion import (
-    GaussianDiffusion, ScheduleConfig, classifier_free_guidance, cosine_betas, make_sampler, masked_l2, respace,
-    sample, space_timesteps,
+    ChainState, GaussianDiffusion, ScheduleConfig, classifier_free_guidance, cosine_betas, make_sampler, masked_l2,
+    respace, sample, space_timesteps,
 )
 from simdiff.errors import ConfigError
 
@@ -274,6 +274,40 @@ def test_hook_sees_every_step_with_its_index_and_original_timestep_and_can_repla
     assert torch.equal(out, replacement)  # DDIM eta 0 lands on the last x0, the hook's
     with pytest.raises(ConfigError, match="x0_hook"):
         sample(lambda x, t: x, (1, 3, 1, 4), "ddim:5", x0_hook=lambda x0, i, t: x0[:, :1])
+
+
+def test_a_kept_chain_state_goes_on_to_the_same_sample_bit_for_bit():
+    shape = (2, 4, 1, 3)
+    denoiser = lambda x, t: torch.tanh(x) * 0.9 + 0.01 * t.float().view(-1, 1, 1, 1)
+    whole = sample(denoiser, shape, "ddpm:20", torch.Generator().manual_seed(5))  # stochastic: draws every step
+    kept: dict = {7: None, 19: None}
+    again = sample(denoiser, shape, "ddpm:20", torch.Generator().manual_seed(5), states=kept)
+    assert torch.equal(again, whole)  # keeping states changes nothing
+    state = kept[7]
+    assert isinstance(state, ChainState) and state.index == 7 and state.sampler == "ddpm:20"
+    ticks, seen = [], []
+    resumed = sample(lambda x, t: (seen.append(int(t[0])), denoiser(x, t))[1], shape, "ddpm:20",
+                     torch.Generator().manual_seed(99), start=state,  # the state's generator wins
+                     progress=lambda step, total: ticks.append(step))
+    assert torch.equal(resumed, whole)
+    assert len(seen) == 8 and ticks == list(range(13, 21))  # indices 7..0 only, counted as steps 13..20
+    # the state before the first step is the initial noise
+    assert torch.equal(kept[19].x, torch.randn(shape, generator=torch.Generator().manual_seed(5)))
+
+
+def test_chain_state_refusals():
+    shape = (1, 3, 1, 4)
+    kept: dict = {2: None}
+    sample(lambda x, t: x * 0.5, shape, "ddim:5", torch.Generator().manual_seed(0), states=kept)
+    state = kept[2]
+    with pytest.raises(ConfigError, match="does not belong"):
+        sample(lambda x, t: x, shape, "ddim:10", torch.Generator(), start=state)
+    with pytest.raises(ConfigError, match="shape"):
+        sample(lambda x, t: x, (2, 3, 1, 4), "ddim:5", torch.Generator(), start=state)
+    with pytest.raises(ConfigError, match="generator"):
+        sample(lambda x, t: x, shape, "ddim:5", None, start=state)
+    with pytest.raises(ConfigError, match="noise or start"):
+        sample(lambda x, t: x, shape, "ddim:5", torch.Generator(), start=state, noise=torch.zeros(shape))
 
 
 def test_classifier_free_guidance_batches_both_passes_into_one_forward():

@@ -8,8 +8,9 @@ start from the same noise and get the same draws, which isolates the condition's
 from __future__ import annotations
 
 import contextlib
+import dataclasses
 import logging
-from typing import Any, Callable, Mapping, Sequence
+from typing import Any, Callable, Mapping, MutableMapping, Sequence
 
 import torch
 
@@ -59,11 +60,36 @@ def resolve_precision(precision: str, device: torch.device | str, what: str = "p
     return precision
 
 
+@dataclasses.dataclass(frozen=True, eq=False)
+class ChainState:
+    """The reverse chain part-way: ``x`` just before the step with respaced ``index`` of ``sampler``, and the
+    generator's state then (None: no generator was given). :func:`sample` keeps one on request (``states``) and
+    goes on from one (``start``); going on gives bit for bit the chain that never stopped, which lets runs that
+    share a prefix (PhysDiff's chain equals the plain one until its first projection) compute it once."""
+
+    sampler: str
+    index: int
+    x: torch.Tensor
+    rng: torch.Tensor | None
+
+
+def _check_start(start: ChainState, sampler: Sampler, shape: tuple[int, ...],
+                 generator: torch.Generator | None) -> None:
+    if start.sampler != sampler.name or not 0 <= start.index < sampler.num_steps:
+        raise ConfigError(f"sample start: a state of {start.sampler!r} at index {start.index} does not belong to the "
+                          f"sampler {sampler.name!r} (indices 0..{sampler.num_steps - 1})")
+    if tuple(start.x.shape) != shape:
+        raise ConfigError(f"sample start: expected shape {shape}, got {tuple(start.x.shape)}")
+    if (start.rng is None) != (generator is None):
+        raise ConfigError("sample start: pass a generator exactly when the state was kept with one")
+
+
 def sample(denoiser: Denoiser, shape: Sequence[int], sampler: str | Sampler = "ddim50",
            generator: torch.Generator | None = None, progress: Callable[[int, int], Any] | None = None,
            x0_hook: X0Hook | None = None, *, schedule: ScheduleConfig | GaussianDiffusion | None = None,
            eta: float = 0.0, device: torch.device | str | None = None, precision: str = "fp32",
-           noise: torch.Tensor | None = None) -> torch.Tensor:
+           noise: torch.Tensor | None = None, start: ChainState | None = None,
+           states: MutableMapping[int, ChainState | None] | None = None) -> torch.Tensor:
     """Run the reverse chain from pure noise and return the final sample (float32, ``shape``).
 
     ``sampler`` is a name (see :mod:`.samplers`) or a built :class:`Sampler`; ``schedule`` and ``eta`` build a named
@@ -71,6 +97,8 @@ def sample(denoiser: Denoiser, shape: Sequence[int], sampler: str | Sampler = "d
     generator's), so a CPU generator gives the same chain on any device. ``precision="bf16"`` runs only the
     denoiser under bfloat16 autocast; the chain itself stays float32. ``progress(step, total)`` is called after
     each step (1..total); ``x0_hook`` is called at every step with the guided x0 and may replace it.
+    ``states``: for each key (a respaced index), the :class:`ChainState` just before that step is stored under it.
+    ``start``: go on from such a state instead of from noise (``generator`` is set to its state).
     """
     if not isinstance(sampler, Sampler):
         sampler = make_sampler(sampler, schedule, eta)
@@ -82,7 +110,16 @@ def sample(denoiser: Denoiser, shape: Sequence[int], sampler: str | Sampler = "d
     def draw() -> torch.Tensor:
         return torch.randn(shape, generator=generator, device=gen_device, dtype=torch.float32).to(device)
 
-    if noise is not None:
+    if noise is not None and start is not None:
+        raise ConfigError("sample: pass noise or start, not both")
+    indices = sampler.indices
+    if start is not None:
+        _check_start(start, sampler, shape, generator)
+        if generator is not None:
+            generator.set_state(start.rng)
+        x = start.x.to(device=device, dtype=torch.float32)
+        indices = indices[indices.index(start.index):]
+    elif noise is not None:
         if tuple(noise.shape) != shape:
             raise ConfigError(f"sample noise: expected shape {shape}, got {tuple(noise.shape)}")
         x = noise.to(device=device, dtype=torch.float32)
@@ -92,7 +129,10 @@ def sample(denoiser: Denoiser, shape: Sequence[int], sampler: str | Sampler = "d
                 else contextlib.nullcontext())
     total = sampler.num_steps
     with torch.no_grad():
-        for step, index in enumerate(sampler.indices, start=1):
+        for step, index in enumerate(indices, start=total - len(indices) + 1):
+            if states is not None and index in states:
+                states[index] = ChainState(sampler.name, index, x.clone(),
+                                           None if generator is None else generator.get_state())
             t_orig = sampler.timestep(index)
             t = torch.full((shape[0],), t_orig, dtype=torch.long, device=device)
             with autocast:

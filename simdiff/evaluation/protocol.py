@@ -183,6 +183,9 @@ class Generator:
         self.mean = np.asarray(self.ckpt.mean, dtype=np.float64)
         self.std = np.asarray(self.ckpt.std, dtype=np.float64)
         self.projections = self.skipped_projections = 0  # PhysDiff projections run / refused, running totals
+        # The plain chains of the last run_set(shared_prefix=True), each kept at its sampler's first PhysDiff step
+        # with the seconds it took to get there: a PhysDiff run of the same chunk goes on from there.
+        self._prefixes: dict[tuple[Any, ...], tuple[Any, float]] = {}
 
     def phi(self, batch: int, gravity: float, wind: Sequence[float]) -> torch.Tensor | None:
         if not self.loaded.has_adapters:
@@ -200,48 +203,65 @@ class Generator:
         return CFGDenoiser(self.net, text, phi=phi, alpha=alpha, guidance=self.guidance)
 
     def run_chunk(self, prompts: Sequence[str], lengths: Sequence[int], sampler: str, alpha: float, seed: int,
-                  gravity: float = EARTH, wind: Sequence[float] = (0.0, 0.0), physdiff: str | None = None
-                  ) -> tuple[list[np.ndarray], float, float]:
+                  gravity: float = EARTH, wind: Sequence[float] = (0.0, 0.0), physdiff: str | None = None,
+                  shared_prefix: bool = False) -> tuple[list[np.ndarray], float, float]:
         """Raw (length_i, 263) features for each prompt, the wall time and the PhysDiff projection seconds.
         Projections the simulator refused (a malformed predicted x0) are counted in ``self.skipped_projections``.
 
         ``physdiff``: a physics projection mode ("fast"/"quality") to sample with PhysDiff's projection at the
         paper's steps, under the same environment as ``gravity``/``wind``.
+        ``shared_prefix``: a plain run keeps its chain at the first PhysDiff step; a PhysDiff run of the same
+        chunk goes on from it (the same result bit for bit, without the 940 shared steps of ``ddpm1000``; the
+        wall time still counts them, as measured in the plain run). Never for timing.
         """
         from simdiff.diffusion import sample
-        from simdiff.physdiff import physdiff_sample
+        from simdiff.physdiff import physdiff_sample, projection_steps
         from simdiff.physics import Environment
 
         frames = max(lengths)
         shape = (len(prompts), self.net.backbone_config.njoints, self.net.backbone_config.nfeats, frames)
         chain = self._make_sampler(sampler)
         generator = torch.Generator().manual_seed(seed)
+        key = (tuple(prompts), tuple(lengths), sampler, alpha, seed, gravity, tuple(wind))
+        first = max(projection_steps(chain))
         start = time.perf_counter()
         denoiser = self.denoiser(prompts, alpha, gravity, wind)
-        projection_s = 0.0
+        projection_s = prefix_s = 0.0
         if physdiff is None:
-            x = sample(denoiser, shape, chain, generator=generator)
+            states = {first: None} if shared_prefix else None
+            marks: list[float] = []
+            x = sample(denoiser, shape, chain, generator=generator, states=states,
+                       progress=(lambda step, total: marks.append(time.perf_counter())) if shared_prefix else None)
+            if states is not None and states[first] is not None:
+                done = chain.num_steps - 1 - first  # steps run before the state was kept
+                self._prefixes[key] = (states[first], (marks[done - 1] if done else start) - start)
         else:
             env = Environment(gravity=gravity, wind=tuple(wind))
+            kept = self._prefixes.pop(key, None) if shared_prefix else None
+            resume = {} if kept is None else {"start": kept[0]}
+            prefix_s = 0.0 if kept is None else kept[1]
             x, hook = physdiff_sample(denoiser, shape, env, self.mean, self.std, chain, generator,
-                                      lengths=list(lengths), mode=physdiff)
+                                      lengths=list(lengths), mode=physdiff, **resume)
             projection_s = hook.projection_seconds
             self.projections += len(hook.records)
             self.skipped_projections += sum(r.success is None for r in hook.records)
-        wall = time.perf_counter() - start
+        wall = time.perf_counter() - start + prefix_s
         feats = x[:, :, 0, :].permute(0, 2, 1).numpy().astype(np.float64) * self.std + self.mean
         return [feats[i, :n].astype(np.float32) for i, n in enumerate(lengths)], wall, projection_s
 
     def run_set(self, prompts: Sequence[str], lengths: Sequence[int], sampler: str, alpha: float, seed: int,
-                physdiff: str | None = None) -> tuple[list[np.ndarray], float]:
-        """Like :meth:`run_chunk` for any number of prompts: chunks of similar length, results in input order."""
+                physdiff: str | None = None, shared_prefix: bool = False) -> tuple[list[np.ndarray], float]:
+        """Like :meth:`run_chunk` for any number of prompts: chunks of similar length, results in input order.
+        A plain run with ``shared_prefix`` replaces the chains kept by the previous one."""
+        if shared_prefix and physdiff is None:
+            self._prefixes.clear()
         order = np.argsort(np.asarray(lengths), kind="stable")
         out: list[np.ndarray | None] = [None] * len(prompts)
         wall = 0.0
         for c, start in enumerate(range(0, len(order), self.chunk)):
             idx = order[start: start + self.chunk]
             feats, w, _ = self.run_chunk([prompts[i] for i in idx], [int(lengths[i]) for i in idx], sampler, alpha,
-                                         seed * 1000 + c, physdiff=physdiff)
+                                         seed * 1000 + c, physdiff=physdiff, shared_prefix=shared_prefix)
             wall += w
             for i, f in zip(idx, feats):
                 out[i] = f
@@ -379,7 +399,8 @@ class _Run:
             else:
                 feats, w = self.gen.run_set([d.caption.text for d in draws], [d.length for d in draws], sampler,
                                             alpha, seed=self.cfg.seed * 100 + r,
-                                            physdiff=self.cfg.projection_mode if physdiff else None)
+                                            physdiff=self.cfg.projection_mode if physdiff else None,
+                                            shared_prefix=method in ("backbone", "physdiff"))
                 wall += w
             if n >= tm.R_PRECISION_BATCH:
                 per_rep.append(text_metrics(self.ev, draws, feats, rng, real))

@@ -158,6 +158,23 @@ def test_generator_pairs_noise_and_keeps_input_order(tiny_model):
     np.testing.assert_array_equal(d[0], e[0])
 
 
+def test_a_physdiff_row_goes_on_from_the_backbone_rows_chain_with_the_same_result(tiny_model):
+    prompts, lengths = ["a person jumps up high."], [20]
+    plain = Generator(tiny_model, chunk=1)
+    whole, _ = plain.run_set(prompts, lengths, "ddim:6", 0.0, seed=2, physdiff="fast")
+    shared = Generator(tiny_model, chunk=1)
+    shared.run_set(prompts, lengths, "ddim:6", 0.0, seed=2, shared_prefix=True)
+    (state, seconds), = shared._prefixes.values()
+    assert state.index == 3 and seconds > 0  # End4/Space1 of ddim:6: the chain is kept before index 3
+    resumed, _ = shared.run_set(prompts, lengths, "ddim:6", 0.0, seed=2, physdiff="fast", shared_prefix=True)
+    np.testing.assert_array_equal(resumed[0], whole[0])
+    assert not shared._prefixes and shared.projections == plain.projections == 4
+    # another chunk (here: another seed) finds no chain to go on from and runs whole
+    shared.run_set(prompts, lengths, "ddim:6", 0.0, seed=2, shared_prefix=True)
+    other, _ = shared.run_set(prompts, lengths, "ddim:6", 0.0, seed=3, physdiff="fast", shared_prefix=True)
+    assert len(shared._prefixes) == 1 and not np.array_equal(other[0], whole[0])
+
+
 def test_config_refuses_bad_sizes():
     with pytest.raises(ConfigError, match="multiples of 32"):
         EvalConfig(samples=40)
