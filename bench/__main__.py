@@ -10,6 +10,7 @@ import time
 from pathlib import Path
 
 import bench
+from simdiff import host
 
 RESULTS = Path(__file__).with_name("RESULTS.md")
 HEADER = "# Benchmark results\n\nAppended by `python -m bench NAME`; newest last. Each entry says when, where and how it ran.\n"
@@ -34,7 +35,8 @@ def main(argv: list[str]) -> int:
     body = module.run(rest).rstrip() + "\n"
     wall = time.perf_counter() - start
     stamp = datetime.datetime.now().strftime("%Y-%m-%d %H:%M")
-    where = f"{platform.machine()}, {platform.python_version()}, args {' '.join(rest) or '(none)'}, {wall:.0f} s"
+    where = (f"{platform.machine()}, {host.describe()}, {platform.python_version()}, "
+             f"args {' '.join(rest) or '(none)'}, {wall:.0f} s")
     section = f"\n## {name} — {stamp}\n\n_{where}_\n\n{body}"
     print(section)
     if not RESULTS.exists():

@@ -34,6 +34,7 @@ from typing import Any, Callable, Sequence
 import numpy as np
 import torch
 
+from simdiff import host
 from simdiff.errors import ConfigError, SimDiffError
 from simdiff.evaluation import environment_response as er
 from simdiff.evaluation import text_motion as tm
@@ -611,5 +612,5 @@ def run_evaluation(model: Any = None, data: str | Path = "datasets/library", con
                   "meta": ckpt.meta}
     data_info = {"root": str(data), "split": config.split, "entries": len(run.test)}
     machine = {"platform": platform.platform(), "python": platform.python_version(), "torch": torch.__version__,
-               "threads": torch.get_num_threads(), "gpu": torch.cuda.is_available()}
+               "threads": torch.get_num_threads(), "gpu": torch.cuda.is_available(), "cpu": host.describe()}
     return EvalResults(config, model_info, data_info, table1, table2, response, timing, walls, machine)

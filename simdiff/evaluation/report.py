@@ -340,7 +340,8 @@ def write_report(results: EvalResults, out_dir: str | Path, command: str = "simd
     total = sum(results.wall_s.values())
     status = " (PROVISIONAL model)" if model["provisional"] else ""
     lines = [f"# SimDiff evaluation: `{model['name']}`{status}", "",
-             f"Made by `{command}` in {total / 60:.1f} min on {results.machine['platform']} "
+             f"Made by `{command}` in {total / 60:.1f} min on {results.machine['platform']}"
+             f"{', ' + results.machine['cpu'] if 'cpu' in results.machine else ''} "
              f"(torch {results.machine['torch']}, {results.machine['threads']} thread(s), "
              f"GPU: {'yes' if results.machine['gpu'] else 'no'}); "
              f"{'**quick mode** (ddim50 only, few alphas and seeds)' if cfg.quick_mode else 'full sizes'}, "

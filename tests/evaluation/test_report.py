@@ -69,6 +69,7 @@ def test_report_has_every_section_and_plot(report):
     for heading in ("## Targets", "## Table 1 analogue", "## Table 2 analogue: adapter scale",
                     "## Environment response", "## Inference time per sample (batch 1)"):
         assert heading in text
+    assert results.machine["cpu"] in text.splitlines()[2]  # the CPU, beside the wall time: timings depend on it
     pngs = sorted(p.name for p in path.parent.glob("*.png"))
     assert pngs == ["alpha_sweep.png", "apex_vs_gravity.png", "drift_vs_wind.png", "inference_time.png",
                     "unseen_combination.png"]
