@@ -8,7 +8,7 @@ import pytest
 import torch
 
 from tests.conftest import shared_path
-from simdiff.diffusion import make_sampler
+from simdiff.diffusion import ChainState, make_sampler
 from simdiff.errors import ConfigError, InvalidMotionError
 from simdiff.motion import features_to_joints
 from simdiff.physdiff import PhysicsProjectionHook, physdiff_sample, projection_steps
@@ -92,6 +92,11 @@ def test_require_tracked_keeps_the_models_x0_where_the_rollout_failed(real_clip)
 def test_physdiff_sample_checks_its_steps():
     with pytest.raises(ConfigError, match="not steps"):
         physdiff_sample(lambda x, t: x, (1, 263, 1, 4), None, np.zeros(263), np.ones(263), "ddim:10", steps=[10])
+    # going on from a plain chain's state past a projection step would skip that projection
+    late = ChainState("ddim:10", 2, torch.zeros(1, 263, 1, 4), torch.Generator().get_state())
+    with pytest.raises(ConfigError, match=r"skips the projection steps \[3\]"):
+        physdiff_sample(lambda x, t: x, (1, 263, 1, 4), None, np.zeros(263), np.ones(263), "ddim:10",
+                        torch.Generator(), start=late)
 
 
 def test_physdiff_with_real_physics_projects_the_last_steps(real_clip):
