@@ -130,9 +130,11 @@ def physdiff_sample(denoiser: Callable[[torch.Tensor, torch.Tensor], torch.Tenso
                     generator: torch.Generator | None = None, *, lengths: Sequence[int] | None = None,
                     steps: Sequence[int] | None = None, mode: str = "quality", seed: int = 0,
                     require_tracked: bool = False, progress: Callable[[int, int], Any] | None = None,
+                    project: Callable[..., Any] | None = None,
                     **sample_kwargs: Any) -> tuple[torch.Tensor, PhysicsProjectionHook]:
     """Sample with PhysDiff's projection at ``steps`` (default :func:`projection_steps`); returns the final
     normalised sample and the hook (its ``records`` and ``projection_seconds`` report each projection).
+    ``project``: the projection operator (default :func:`simdiff.physics.project`; see the hook).
     ``sample_kwargs`` go to :func:`simdiff.diffusion.sample`; its ``start`` may be a state of the plain chain at an
     index no lower than any projection step (the two chains are the same until the first projection)."""
     if not isinstance(sampler, Sampler):
@@ -146,6 +148,6 @@ def physdiff_sample(denoiser: Callable[[torch.Tensor, torch.Tensor], torch.Tenso
         raise ConfigError(f"PhysDiff start: a chain state at index {start.index} skips the projection steps "
                           f"{sorted(int(s) for s in steps if int(s) > start.index)}")
     hook = PhysicsProjectionHook(env, mean, std, steps, lengths=lengths, mode=mode, seed=seed,
-                                 require_tracked=require_tracked)
+                                 require_tracked=require_tracked, project=project)
     out = sample(denoiser, shape, sampler, generator, progress=progress, x0_hook=hook, **sample_kwargs)
     return out, hook

@@ -44,7 +44,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--resume", action="store_true",
                    help="go on from the parts an interrupted run of the same evaluation left in OUT/.partial")
     p.add_argument("--from-results", metavar="JSON", help="re-render OUT from a results.json; measure nothing")
-    p.add_argument("--threads", type=int, default=1, help="torch CPU threads (1: steadiest on a shared machine)")
+    p.add_argument("--threads", type=int, default=1, help="torch CPU threads per process (1: steadiest)")
+    p.add_argument("--workers", type=int,
+                   help="processes to sample and project in (default: one per --threads cores; 1: all in this one)")
     return p
 
 
@@ -79,8 +81,11 @@ def main(argv: list[str] | None = None) -> int:
             results = EvalResults.from_dict(json.loads(Path(args.from_results).read_text()))
         else:
             config = EvalConfig.quick(**overrides) if args.quick else EvalConfig.full(**overrides)
+            from simdiff.evaluation.parallel import default_processes
+
+            workers = args.workers if args.workers is not None else default_processes(args.threads)
             results = run_evaluation(args.model, args.data, config, progress=log.info, parts=parts,
-                                     resume=args.resume)
+                                     resume=args.resume, workers=workers)
         command = ("simdiff-eval " + shlex.join(argv if argv is not None else sys.argv[1:])).strip()
         if args.from_results:
             command = results.machine.get("command", "simdiff-eval") + " (re-rendered by " + command + ")"

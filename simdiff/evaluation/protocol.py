@@ -19,7 +19,9 @@ near the draws' mean length instead of the 196-frame maximum.
 """
 from __future__ import annotations
 
+import contextlib
 import dataclasses
+import functools
 import json
 import logging
 import os
@@ -169,10 +171,52 @@ class EvalResults:
 
 # ------------------------------------------------------------------------------------------- generation
 
-class Generator:
-    """Batched sampling of a loaded model for many prompts of different lengths (the evaluation's workhorse)."""
+@dataclasses.dataclass(frozen=True)
+class Chunk:
+    """Prompts sampled together in one batch (at the longest length, then cropped), and how."""
 
-    def __init__(self, loaded: Any, guidance: float = 2.5, chunk: int = 8) -> None:
+    prompts: tuple[str, ...]
+    lengths: tuple[int, ...]
+    sampler: str
+    alpha: float
+    seed: int
+    gravity: float = EARTH
+    wind: tuple[float, float] = (0.0, 0.0)
+    physdiff: str | None = None  # a physics projection mode: sample with PhysDiff's projection
+
+    @property
+    def key(self) -> tuple[Any, ...]:
+        """What a plain chain and a PhysDiff chain must share to share their prefix (everything but ``physdiff``)."""
+        return (self.prompts, self.lengths, self.sampler, self.alpha, self.seed, self.gravity, self.wind)
+
+    @property
+    def cost(self) -> int:
+        """Frames times batch: proportional to the network's work (longest first balances the workers)."""
+        return max(self.lengths) * len(self.prompts)
+
+
+@dataclasses.dataclass
+class ChunkResult:
+    """Raw (length_i, 263) features per prompt and what sampling them cost."""
+
+    features: list[np.ndarray]
+    wall_s: float  # this chunk's sampling seconds (with a shared prefix: including the prefix, as measured)
+    projection_s: float = 0.0  # of which PhysDiff's projections
+    projections: int = 0
+    refused: int = 0  # projections the simulator refused (a malformed predicted x0; the model's x0 was kept)
+    kept: tuple[Any, float] | None = None  # the plain chain at the first PhysDiff step and the seconds to get there
+
+
+class Generator:
+    """Batched sampling of a loaded model for many prompts of different lengths (the evaluation's workhorse).
+
+    ``workers``: a :class:`simdiff.evaluation.parallel.Workers` pool to sample the chunks of a set in (each
+    chunk's result does not depend on where it runs); None samples here. ``physics_threads``: MuJoCo rollout
+    threads of PhysDiff's projections (None: the controller mode's own).
+    """
+
+    def __init__(self, loaded: Any, guidance: float = 2.5, chunk: int = 8, *, workers: Any = None,
+                 physics_threads: int | None = None) -> None:
         from simdiff.diffusion import make_sampler
 
         self.loaded = loaded
@@ -180,6 +224,8 @@ class Generator:
         self.net = self.ckpt.model
         self.guidance = guidance
         self.chunk = chunk
+        self.workers = workers
+        self.physics_threads = physics_threads
         self._make_sampler = lambda name: make_sampler(name, self.ckpt.config.schedule)
         self.mean = np.asarray(self.ckpt.mean, dtype=np.float64)
         self.std = np.asarray(self.ckpt.std, dtype=np.float64)
@@ -203,70 +249,119 @@ class Generator:
         phi = self.phi(len(prompts), gravity, wind) if alpha != 0.0 else None
         return CFGDenoiser(self.net, text, phi=phi, alpha=alpha, guidance=self.guidance)
 
-    def run_chunk(self, prompts: Sequence[str], lengths: Sequence[int], sampler: str, alpha: float, seed: int,
-                  gravity: float = EARTH, wind: Sequence[float] = (0.0, 0.0), physdiff: str | None = None,
-                  shared_prefix: bool = False) -> tuple[list[np.ndarray], float, float]:
-        """Raw (length_i, 263) features for each prompt, the wall time and the PhysDiff projection seconds.
-        Projections the simulator refused (a malformed predicted x0) are counted in ``self.skipped_projections``.
-
-        ``physdiff``: a physics projection mode ("fast"/"quality") to sample with PhysDiff's projection at the
-        paper's steps, under the same environment as ``gravity``/``wind``.
-        ``shared_prefix``: a plain run keeps its chain at the first PhysDiff step; a PhysDiff run of the same
-        chunk goes on from it (the same result bit for bit, without the 940 shared steps of ``ddpm1000``; the
-        wall time still counts them, as measured in the plain run). Never for timing.
-        """
+    def sample_chunk(self, chunk: Chunk, keep: bool = False, start: tuple[Any, float] | None = None) -> ChunkResult:
+        """Sample one chunk here. ``keep`` (a plain chunk): keep the chain at the first PhysDiff step in the
+        result. ``start`` (a PhysDiff chunk): such a kept chain and its seconds, to go on from (the same result
+        bit for bit, without the shared steps; the wall time still counts them, as measured when kept)."""
         from simdiff.diffusion import sample
         from simdiff.physdiff import physdiff_sample, projection_steps
         from simdiff.physics import Environment
 
-        frames = max(lengths)
-        shape = (len(prompts), self.net.backbone_config.njoints, self.net.backbone_config.nfeats, frames)
-        chain = self._make_sampler(sampler)
-        generator = torch.Generator().manual_seed(seed)
-        key = (tuple(prompts), tuple(lengths), sampler, alpha, seed, gravity, tuple(wind))
+        frames = max(chunk.lengths)
+        shape = (len(chunk.prompts), self.net.backbone_config.njoints, self.net.backbone_config.nfeats, frames)
+        chain = self._make_sampler(chunk.sampler)
+        generator = torch.Generator().manual_seed(chunk.seed)
         first = max(projection_steps(chain))
-        start = time.perf_counter()
-        denoiser = self.denoiser(prompts, alpha, gravity, wind)
-        projection_s = prefix_s = 0.0
-        if physdiff is None:
-            states = {first: None} if shared_prefix else None
+        t0 = time.perf_counter()
+        denoiser = self.denoiser(chunk.prompts, chunk.alpha, chunk.gravity, chunk.wind)
+        result = ChunkResult([], 0.0)
+        if chunk.physdiff is None:
+            states = {first: None} if keep else None
             marks: list[float] = []
             x = sample(denoiser, shape, chain, generator=generator, states=states,
-                       progress=(lambda step, total: marks.append(time.perf_counter())) if shared_prefix else None)
+                       progress=(lambda step, total: marks.append(time.perf_counter())) if keep else None)
             if states is not None and states[first] is not None:
                 done = chain.num_steps - 1 - first  # steps run before the state was kept
-                self._prefixes[key] = (states[first], (marks[done - 1] if done else start) - start)
+                result.kept = (states[first], (marks[done - 1] if done else t0) - t0)
         else:
-            env = Environment(gravity=gravity, wind=tuple(wind))
-            kept = self._prefixes.pop(key, None) if shared_prefix else None
-            resume = {} if kept is None else {"start": kept[0]}
-            prefix_s = 0.0 if kept is None else kept[1]
+            env = Environment(gravity=chunk.gravity, wind=chunk.wind)
             x, hook = physdiff_sample(denoiser, shape, env, self.mean, self.std, chain, generator,
-                                      lengths=list(lengths), mode=physdiff, **resume)
-            projection_s = hook.projection_seconds
-            self.projections += len(hook.records)
-            self.skipped_projections += sum(r.success is None for r in hook.records)
-        wall = time.perf_counter() - start + prefix_s
+                                      lengths=list(chunk.lengths), mode=chunk.physdiff, project=self._project(),
+                                      **({} if start is None else {"start": start[0]}))
+            result.projection_s = hook.projection_seconds
+            result.projections = len(hook.records)
+            result.refused = sum(r.success is None for r in hook.records)
+        result.wall_s = time.perf_counter() - t0 + (0.0 if start is None else start[1])
         feats = x[:, :, 0, :].permute(0, 2, 1).numpy().astype(np.float64) * self.std + self.mean
-        return [feats[i, :n].astype(np.float32) for i, n in enumerate(lengths)], wall, projection_s
+        result.features = [feats[i, :n].astype(np.float32) for i, n in enumerate(chunk.lengths)]
+        return result
+
+    def _project(self) -> Callable[..., Any] | None:
+        if self.physics_threads is None:
+            return None
+        return functools.partial(project_with_threads, threads=self.physics_threads)
+
+    def run_chunks(self, chunks: Sequence[Chunk], shared_prefix: bool = False) -> list[ChunkResult]:
+        """Sample ``chunks`` (in the workers when there are some), results in order. ``shared_prefix``: plain
+        chunks keep their chains, PhysDiff chunks go on from a kept chain of the same :attr:`Chunk.key`."""
+        jobs = []
+        for c in chunks:
+            start = self._prefixes.pop(c.key, None) if shared_prefix and c.physdiff is not None else None
+            jobs.append((c, shared_prefix and c.physdiff is None, start))
+        if self.workers is not None:
+            results = self.workers.sample(jobs)
+        else:
+            results = [self.sample_chunk(*job) for job in jobs]
+        for c, r in zip(chunks, results):
+            self.projections += r.projections
+            self.skipped_projections += r.refused
+            if r.kept is not None:
+                self._prefixes[c.key] = r.kept
+                r.kept = None
+        return results
+
+    def run_chunk(self, prompts: Sequence[str], lengths: Sequence[int], sampler: str, alpha: float, seed: int,
+                  gravity: float = EARTH, wind: Sequence[float] = (0.0, 0.0), physdiff: str | None = None,
+                  shared_prefix: bool = False) -> tuple[list[np.ndarray], float, float]:
+        """Raw (length_i, 263) features for each prompt, the wall time and the PhysDiff projection seconds, sampled
+        here (never in the workers: the timing section calls this). Projections the simulator refused are counted
+        in ``self.skipped_projections``. ``physdiff``: a physics projection mode ("fast"/"quality") to sample with
+        PhysDiff's projection at the paper's steps, under the same environment. ``shared_prefix``: see
+        :meth:`run_chunks`. Never for timing."""
+        chunk = Chunk(tuple(prompts), tuple(int(n) for n in lengths), sampler, float(alpha), int(seed),
+                      float(gravity), (float(wind[0]), float(wind[1])), physdiff)
+        start = self._prefixes.pop(chunk.key, None) if shared_prefix and physdiff is not None else None
+        r = self.sample_chunk(chunk, keep=shared_prefix and physdiff is None, start=start)
+        self.projections += r.projections
+        self.skipped_projections += r.refused
+        if r.kept is not None:
+            self._prefixes[chunk.key] = r.kept
+        return r.features, r.wall_s, r.projection_s
+
+    def set_chunks(self, prompts: Sequence[str], lengths: Sequence[int], sampler: str, alpha: float, seed: int,
+                   physdiff: str | None = None) -> tuple[list[Chunk], list[np.ndarray]]:
+        """The chunks of a set (draws of similar length together) and, per chunk, the input positions it holds."""
+        order = np.argsort(np.asarray(lengths), kind="stable")
+        chunks, where = [], []
+        for c, first in enumerate(range(0, len(order), self.chunk)):
+            idx = order[first: first + self.chunk]
+            chunks.append(Chunk(tuple(prompts[i] for i in idx), tuple(int(lengths[i]) for i in idx), sampler,
+                                float(alpha), seed * 1000 + c, physdiff=physdiff))
+            where.append(idx)
+        return chunks, where
 
     def run_set(self, prompts: Sequence[str], lengths: Sequence[int], sampler: str, alpha: float, seed: int,
                 physdiff: str | None = None, shared_prefix: bool = False) -> tuple[list[np.ndarray], float]:
-        """Like :meth:`run_chunk` for any number of prompts: chunks of similar length, results in input order.
+        """Like :meth:`run_chunk` for any number of prompts: chunks of similar length, results in input order,
+        and the chunks' sampling seconds summed (with workers the chunks overlap in time).
         A plain run with ``shared_prefix`` replaces the chains kept by the previous one."""
         if shared_prefix and physdiff is None:
             self._prefixes.clear()
-        order = np.argsort(np.asarray(lengths), kind="stable")
+        chunks, where = self.set_chunks(prompts, lengths, sampler, alpha, seed, physdiff)
         out: list[np.ndarray | None] = [None] * len(prompts)
-        wall = 0.0
-        for c, start in enumerate(range(0, len(order), self.chunk)):
-            idx = order[start: start + self.chunk]
-            feats, w, _ = self.run_chunk([prompts[i] for i in idx], [int(lengths[i]) for i in idx], sampler, alpha,
-                                         seed * 1000 + c, physdiff=physdiff, shared_prefix=shared_prefix)
-            wall += w
-            for i, f in zip(idx, feats):
+        results = self.run_chunks(chunks, shared_prefix)
+        for idx, r in zip(where, results):
+            for i, f in zip(idx, r.features):
                 out[i] = f
-        return out, wall  # type: ignore[return-value]
+        return out, sum(r.wall_s for r in results)  # type: ignore[return-value]
+
+
+def project_with_threads(joints: Any, env: Any, mode: str = "quality", seed: int = 0, *, threads: int) -> Any:
+    """:func:`simdiff.physics.project` in ``mode`` with ``threads`` rollout threads (the result does not depend
+    on them): worker processes that share the cores use fewer each."""
+    from simdiff.physics import MODES, project
+
+    return project(joints, env, seed=seed, config=dataclasses.replace(MODES[mode], threads=threads))
 
 
 def joints_of(features: Sequence[np.ndarray]) -> list[np.ndarray]:
@@ -288,20 +383,27 @@ def text_metrics(evaluator: Any, draws: Sequence[Any], features: Sequence[np.nda
             "diversity": tm.diversity(gen, times=min(tm.DIVERSITY_TIMES, len(gen)), rng=rng)}
 
 
-def tracked_rate(joints: Sequence[np.ndarray], mode: str, seed: int = 0) -> tuple[float | None, int, int]:
-    """(share tracked under Earth, motions tried, motions the simulator refused as malformed)."""
+def track_one(joints: np.ndarray, mode: str, seed: int = 0, threads: int | None = None) -> bool | None:
+    """Whether the controller tracks ``joints`` under Earth gravity; None: the simulator refused the motion."""
     from simdiff.physics import Environment, project
 
+    try:
+        if threads is None:
+            return bool(project(joints, Environment(), mode=mode, seed=seed).tracked)
+        return bool(project_with_threads(joints, Environment(), mode, seed, threads=threads).tracked)
+    except SimDiffError as exc:  # e.g. not a rigid skeleton: the controller cannot even start
+        log.info("tracked rate: motion refused by the simulator: %s", exc)
+        return None
+
+
+def tracked_rate(joints: Sequence[np.ndarray], mode: str, seed: int = 0,
+                 workers: Any = None) -> tuple[float | None, int, int]:
+    """(share tracked under Earth, motions tried, motions the simulator refused as malformed); the projections
+    run in ``workers`` (a :class:`simdiff.evaluation.parallel.Workers`) when given."""
     if not joints:
         return None, 0, 0
-    tracked = refused = 0
-    for j in joints:
-        try:
-            tracked += bool(project(j, Environment(), mode=mode, seed=seed).tracked)
-        except SimDiffError as exc:  # e.g. not a rigid skeleton: the controller cannot even start
-            refused += 1
-            log.info("tracked rate: motion refused by the simulator: %s", exc)
-    return tracked / len(joints), len(joints), refused
+    verdicts = workers.track(joints, mode, seed) if workers is not None else [track_one(j, mode, seed) for j in joints]
+    return sum(v is True for v in verdicts) / len(joints), len(joints), sum(v is None for v in verdicts)
 
 
 def pooled_physics(joints: Sequence[np.ndarray]) -> dict[str, float]:
@@ -354,13 +456,14 @@ class _Parts:
 
 class _Run:
     def __init__(self, loaded: Any, data: Path, config: EvalConfig, evaluator: Any,
-                 progress: Callable[[str], Any] | None, parts: "_Parts | None" = None) -> None:
+                 progress: Callable[[str], Any] | None, parts: "_Parts | None" = None, workers: Any = None) -> None:
         from simdiff.evaluation.t2m_dataset import CaptionedMotions
 
         self.parts = parts
         self.cfg = config
         self.loaded = loaded
-        self.gen = Generator(loaded, config.guidance, config.chunk)
+        self.workers = workers
+        self.gen = Generator(loaded, config.guidance, config.chunk, workers=workers)
         self.ev = evaluator
         self.test = CaptionedMotions(data, config.split)
         self.progress = progress or (lambda msg: None)
@@ -407,7 +510,7 @@ class _Run:
                 per_rep.append(text_metrics(self.ev, draws, feats, rng, real))
             all_joints.append(joints_of(feats))
         tried = all_joints[0][: self.cfg.tracked_samples] if track else []
-        rate, tried_n, refused = tracked_rate(tried, self.cfg.projection_mode)
+        rate, tried_n, refused = tracked_rate(tried, self.cfg.projection_mode, workers=self.workers)
         notes = [] if n >= tm.R_PRECISION_BATCH else [f"text metrics need {tm.R_PRECISION_BATCH} samples, got {n}"]
         if physdiff:
             notes.append(f"{self.gen.skipped_projections - skipped} of {self.gen.projections - projections} "
@@ -437,25 +540,43 @@ class _Run:
         return rows
 
     # ---------------------------------------------------------------------------------- environment response
-    def _batch(self, prompt: str, gravity: float, wind: Sequence[float], seconds: float) -> list[np.ndarray]:
+    def _response_chunk(self, prompt: str, gravity: float, wind: Sequence[float]) -> Chunk:
         """One sample per response seed; the same noise for every (gravity, wind) of the same prompt."""
-        frames = round(seconds * 20)
+        frames = round(self.cfg.response_seconds * 20)
         n = self.cfg.response_seeds
-        feats, _, _ = self.gen.run_chunk([prompt] * n, [frames] * n, "ddim50", self.simdiff_alpha or 0.0,
-                                         self.cfg.seed + 17, gravity, wind)
-        return joints_of(feats)
+        return Chunk((prompt,) * n, (frames,) * n, "ddim50", float(self.simdiff_alpha or 0.0), self.cfg.seed + 17,
+                     float(gravity), (float(wind[0]), float(wind[1])))
+
+    def _response_batches(self) -> dict[Chunk, list[np.ndarray]]:
+        """The joints of every setting the response section reads, sampled in one go (in the workers if any)."""
+        cfg = self.cfg
+        calm = (0.0, 0.0)
+        settings = [(p, g, calm) for p in cfg.jump_prompts for g in cfg.gravities]
+        for p in cfg.wind_prompts:
+            settings += [(p, EARTH, calm)] + [(p, EARTH, (w, 0.0) if axis == "x" else (0.0, w))
+                                              for axis in ("x", "y") for w in cfg.winds]
+        g, wind = UNSEEN
+        settings += [(p, gg, ww) for p in cfg.jump_prompts[:1] for gg, ww in
+                     ((EARTH, calm), (EARTH, wind), (g, wind), (g, calm))]
+        chunks = list(dict.fromkeys(self._response_chunk(*s) for s in settings))  # a setting read twice: once
+        self.progress(f"response: sampling {len(chunks)} settings x {cfg.response_seeds} seeds")
+        return {c: joints_of(r.features) for c, r in zip(chunks, self.gen.run_chunks(chunks))}
 
     def response(self) -> dict[str, Any]:
         if self.simdiff_alpha is None:
             return {"skipped": "the model has no adapters: gravity and wind are not inputs"}
+        batches = self._response_batches()
+
+        def batch(prompt: str, gravity: float, wind: Sequence[float]) -> list[np.ndarray]:
+            return batches[self._response_chunk(prompt, gravity, wind)]
+
         cfg = self.cfg
         out: dict[str, Any] = {"alpha": self.simdiff_alpha, "seeds": cfg.response_seeds, "gravity": {}, "wind": {},
                                "unseen": {}}
         for prompt in cfg.jump_prompts:
-            self.progress(f"response: gravity, {prompt!r}")
             apex, flight = [], []
             for g in cfg.gravities:
-                joints = self._batch(prompt, g, (0.0, 0.0), cfg.response_seconds)
+                joints = batch(prompt, g, (0.0, 0.0))
                 apex.append([er.pelvis_apex(j) for j in joints])
                 flight.append([er.flight_time(j) for j in joints])
             apex_arr = np.asarray(apex)  # (gravities, seeds)
@@ -465,14 +586,13 @@ class _Run:
                                       "rho_per_seed": rhos,
                                       "rho_of_mean": er.spearman_rho(abs_g, apex_arr.mean(axis=1))}
         for prompt in cfg.wind_prompts:
-            self.progress(f"response: wind, {prompt!r}")
-            calm = self._batch(prompt, EARTH, (0.0, 0.0), cfg.response_seconds)
+            calm = batch(prompt, EARTH, (0.0, 0.0))
             per_axis = {}
             for axis in ("x", "y"):
                 drifts = []
                 for w in cfg.winds:
                     wind = (w, 0.0) if axis == "x" else (0.0, w)
-                    joints = self._batch(prompt, EARTH, wind, cfg.response_seconds)
+                    joints = batch(prompt, EARTH, wind)
                     # projected on +axis (not on the wind's own direction) so the plot shows the sign
                     drifts.append([er.wind_drift(j, c, (1.0, 0.0) if axis == "x" else (0.0, 1.0))
                                    for j, c in zip(joints, calm)])
@@ -484,13 +604,12 @@ class _Run:
                                    "samples_at_strongest": len(along)}
         g, wind = UNSEEN
         for prompt in cfg.jump_prompts[:1]:
-            self.progress(f"response: unseen combination, {prompt!r}")
             # A 2 x 2 design: each effect is read with the other factor held fixed (the gravity effect at the
             # same wind, the wind effect at the same gravity), as the drift alone was before.
-            earth = self._batch(prompt, EARTH, (0.0, 0.0), cfg.response_seconds)
-            earth_wind = self._batch(prompt, EARTH, wind, cfg.response_seconds)
-            combo = self._batch(prompt, g, wind, cfg.response_seconds)
-            moon = self._batch(prompt, g, (0.0, 0.0), cfg.response_seconds)
+            earth = batch(prompt, EARTH, (0.0, 0.0))
+            earth_wind = batch(prompt, EARTH, wind)
+            combo = batch(prompt, g, wind)
+            moon = batch(prompt, g, (0.0, 0.0))
             apex_gain = [er.pelvis_apex(c) - er.pelvis_apex(e) for c, e in zip(combo, earth_wind)]
             drift = [er.wind_drift(c, m, wind) for c, m in zip(combo, moon)]
             out["unseen"] = {"prompt": prompt, "gravity": g, "wind": list(wind), "apex_gain": apex_gain,
@@ -562,8 +681,11 @@ def first_sample_seconds(model: Any) -> float:
 
 def run_evaluation(model: Any = None, data: str | Path = "datasets/library", config: EvalConfig | None = None,
                    evaluator: Any = None, progress: Callable[[str], Any] | None = None,
-                   parts: str | Path | None = None, resume: bool = False) -> EvalResults:
+                   parts: str | Path | None = None, resume: bool = False, workers: int = 1) -> EvalResults:
     """Run every measurement of the report for ``model`` (name, path or LoadedModel; None = bundled default).
+
+    ``workers``: processes to sample and project in (:mod:`.parallel`; each with this process's torch thread
+    count); 1 does everything here. The results do not depend on it; the timing section always runs here, alone.
 
     ``parts``: a folder where each finished row and section is kept as it completes; with ``resume`` the parts
     already there (of the same configuration, model and data) are taken instead of measured again. The timing
@@ -571,6 +693,8 @@ def run_evaluation(model: Any = None, data: str | Path = "datasets/library", con
     """
     from simdiff.generation import LoadedModel, load_model
 
+    if isinstance(workers, bool) or not isinstance(workers, int) or workers < 1:
+        raise ConfigError(f"workers: expected an integer >= 1, got {workers!r}")
     config = config or EvalConfig.full()
     if evaluator is None:
         from simdiff.evaluation.evaluator import load_evaluator
@@ -582,7 +706,23 @@ def run_evaluation(model: Any = None, data: str | Path = "datasets/library", con
         fingerprint = {"config": dataclasses.asdict(config), "model": loaded.name, "meta": loaded.checkpoint.meta,
                        "data": str(data)}
         store = _Parts(Path(parts), fingerprint, resume)
-    run = _Run(loaded, Path(data), config, evaluator, progress, store)
+    with contextlib.ExitStack() as stack:
+        pool = None
+        if workers > 1:
+            from simdiff.evaluation.parallel import Workers
+
+            pool = stack.enter_context(Workers(loaded, config.guidance, config.chunk, workers,
+                                               torch.get_num_threads()))
+        results = _evaluate(loaded, model, Path(data), config, evaluator, progress, store, pool)
+    results.machine["workers"] = workers
+    return results
+
+
+def _evaluate(loaded: Any, model: Any, data: Path, config: EvalConfig, evaluator: Any,
+              progress: Callable[[str], Any] | None, store: "_Parts | None", pool: Any) -> EvalResults:
+    from simdiff.generation import LoadedModel
+
+    run = _Run(loaded, data, config, evaluator, progress, store, pool)
     walls: dict[str, float] = {}
 
     def timed(name: str, fn: Callable[[], Any]) -> Any:

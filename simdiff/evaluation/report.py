@@ -320,6 +320,10 @@ def _timing_md(timing: dict[str, Any]) -> list[str]:
     return lines
 
 
+def _workers(n: int) -> str:
+    return "" if n == 1 else f" in each of {n} worker processes"
+
+
 def write_report(results: EvalResults, out_dir: str | Path, command: str = "simdiff-eval") -> Path:
     """Write README.md, the PNG plots and results.json into ``out_dir``; returns the README's path."""
     out = Path(out_dir)
@@ -342,7 +346,8 @@ def write_report(results: EvalResults, out_dir: str | Path, command: str = "simd
     lines = [f"# SimDiff evaluation: `{model['name']}`{status}", "",
              f"Made by `{command}` in {total / 60:.1f} min on {results.machine['platform']}"
              f"{', ' + results.machine['cpu'] if 'cpu' in results.machine else ''} "
-             f"(torch {results.machine['torch']}, {results.machine['threads']} thread(s), "
+             f"(torch {results.machine['torch']}, {results.machine['threads']} thread(s)"
+             f"{_workers(results.machine.get('workers', 1))}, "
              f"GPU: {'yes' if results.machine['gpu'] else 'no'}); "
              f"{'**quick mode** (ddim50 only, few alphas and seeds)' if cfg.quick_mode else 'full sizes'}, "
              f"{cfg.samples} samples x {cfg.replications} replication(s) per Table 1 row.",

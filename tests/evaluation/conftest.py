@@ -73,3 +73,26 @@ def official_checkpoint(tmp_path_factory):
     path = tmp_path_factory.mktemp("t2m") / "text_mot_match" / "model" / "finest.tar"
     path.parent.mkdir(parents=True)
     return path, write_official_checkpoint(path)
+
+
+@pytest.fixture(scope="session")
+def tiny_model(tiny_library, tmp_path_factory):
+    """A 1-layer SimDiff with non-zero adapters (so alpha and phi change the output), the library's stats."""
+    import torch
+
+    from simdiff.generation import load_model
+    from simdiff.model import AdapterConfig, BackboneConfig, SimDiffModel, save_checkpoint
+
+    cfg = BackboneConfig(latent_dim=32, ff_size=64, num_layers=1, num_heads=2, text_encoder="all-minilm-l6-v2",
+                         text_dim=384, pos_embed_max_len=1001)
+    torch.manual_seed(0)
+    model = SimDiffModel(cfg, AdapterConfig(sim_encoder="continuous", default_alpha=0.1)).eval()
+    gen = torch.Generator().manual_seed(1)
+    with torch.no_grad():
+        for layer in model.adapters.layers:
+            for adapter in layer.values():
+                adapter.up.weight.copy_(torch.randn(adapter.up.weight.shape, generator=gen) * 0.2)
+    stats = (np.load(tiny_library / "Mean.npy"), np.load(tiny_library / "Std.npy"))
+    path = save_checkpoint(tmp_path_factory.mktemp("model") / "tiny" / "model.pt", model, stats=stats,
+                           meta={"note": "untrained tiny model for the report test"})
+    return load_model(path)

@@ -1,0 +1,63 @@
+"""Worker processes change where the evaluation's chunks and projections run, never what they give: real spawned
+processes, the tiny model, real PhysDiff projections in MuJoCo, compared bit for bit with the same work done here."""
+from __future__ import annotations
+
+import numpy as np
+import pytest
+import torch
+
+from simdiff.errors import ConfigError
+from simdiff.evaluation.parallel import Workers, default_processes, usable_cores
+from simdiff.evaluation.protocol import Generator, joints_of, run_evaluation, tracked_rate
+
+PROMPTS = ["a person walks forward.", "a person jumps up high.", "a person squats twice."]
+LENGTHS = [48, 20, 36]
+
+
+@pytest.fixture(scope="module")
+def one_thread():
+    before = torch.get_num_threads()
+    torch.set_num_threads(1)
+    yield
+    torch.set_num_threads(before)
+
+
+@pytest.fixture(scope="module")
+def workers(tiny_model, one_thread):
+    with Workers(tiny_model, guidance=2.5, chunk=1, processes=2, torch_threads=1) as pool:
+        yield pool
+
+
+def test_a_set_sampled_in_workers_equals_the_set_sampled_here(tiny_model, workers):
+    here, wall_here = Generator(tiny_model, chunk=1).run_set(PROMPTS, LENGTHS, "ddim:5", 1.0, seed=3)
+    there, wall_there = Generator(tiny_model, chunk=1, workers=workers).run_set(PROMPTS, LENGTHS, "ddim:5", 1.0,
+                                                                                 seed=3)
+    assert [f.shape for f in there] == [(48, 263), (20, 263), (36, 263)]  # input order, not cost order
+    for a, b in zip(here, there):
+        np.testing.assert_array_equal(a, b)
+    assert wall_here > 0 and wall_there > 0
+
+
+def test_a_physdiff_set_goes_on_from_chains_kept_in_other_processes(tiny_model, workers):
+    whole, _ = Generator(tiny_model, chunk=1).run_set(PROMPTS[:2], [20, 24], "ddim:6", 0.0, seed=2, physdiff="fast")
+    gen = Generator(tiny_model, chunk=1, workers=workers)
+    gen.run_set(PROMPTS[:2], [20, 24], "ddim:6", 0.0, seed=2, shared_prefix=True)
+    assert len(gen._prefixes) == 2  # the workers' kept chains came back here
+    resumed, _ = gen.run_set(PROMPTS[:2], [20, 24], "ddim:6", 0.0, seed=2, physdiff="fast", shared_prefix=True)
+    for a, b in zip(whole, resumed):
+        np.testing.assert_array_equal(a, b)
+    assert not gen._prefixes and gen.projections == 8  # 2 samples x End4/Space1, counted here
+
+
+def test_tracked_rate_in_workers_equals_the_rate_here(tiny_model, workers):
+    feats, _ = Generator(tiny_model, chunk=1).run_set(PROMPTS[:2], [40, 40], "ddim:5", 0.0, seed=0)
+    motions = joints_of(feats)
+    motions.append(np.zeros((40, 22, 3), dtype=np.float32))  # not a skeleton: refused, in either place
+    assert tracked_rate(motions, "fast", workers=workers) == tracked_rate(motions, "fast")
+
+
+def test_process_counts(tiny_model, tiny_library):
+    assert default_processes(1) == usable_cores() >= 1
+    assert default_processes(usable_cores() + 1) == 1
+    with pytest.raises(ConfigError, match="workers"):
+        run_evaluation(tiny_model, tiny_library, workers=0)
