@@ -103,8 +103,12 @@ class TextEncoder(abc.ABC):
                     if n > self.max_tokens:
                         warnings.warn(f"prompt: {n} tokens, the {self.name} text encoder takes {self.max_tokens}; "
                                       f"truncated: {p!r}", UserWarning, stacklevel=3)
+                # One prompt at a time: a batch pads to its longest prompt, which moves an embedding in its last
+                # bits, and through the cache a prompt's embedding (so a whole evaluation) would depend on the
+                # batch it first came in, i.e. on the order of the work.
                 with torch.no_grad():
-                    emb = self._encode(missing).detach().to(device="cpu", dtype=torch.float32)
+                    emb = torch.cat([self._encode([p]) for p in missing]).detach().to(device="cpu",
+                                                                                      dtype=torch.float32)
                 assert emb.shape == (len(missing), self.dim), emb.shape
                 for p, e in zip(missing, emb):
                     self._cache[p] = e

@@ -30,6 +30,13 @@ def test_minilm_is_offline_384d_unit_length_and_cached(minilm, monkeypatch):
     assert load_text_encoder("all-minilm-l6-v2") is minilm
 
 
+def test_a_prompts_embedding_does_not_depend_on_the_batch_it_first_came_in():
+    prompt = "a person walks forward"
+    batched = MiniLMTextEncoder().encode(["someone waves with the left hand, then turns around slowly", prompt])
+    alone = MiniLMTextEncoder().encode([prompt])
+    assert torch.equal(batched[1], alone[0])  # bit for bit: a run's results must not depend on its order
+
+
 def test_minilm_similar_prompts_are_closer(minilm):
     walk, stroll, flip = minilm.encode(["a person walks forward", "someone walks ahead", "a person does a backflip"])
     assert walk @ stroll > walk @ flip
