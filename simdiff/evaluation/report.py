@@ -276,9 +276,11 @@ def targets(results: EvalResults) -> list[tuple[str, str, bool | None, str]]:
         per = t["per_sample_s"][sampler]
         cause = "" if ok else (f"PhysDiff adds 4 {t['projection_mode']} physics projections "
                                f"({t['projection_s_per_sample']:.1f} s) to the backbone's {per['backbone']:.1f} s, "
-                               f"while SimDiff takes {per['simdiff']:.1f} s: the ratio can reach {claim:g} only "
-                               f"if the projections cost more than {claim - 1:g}x the network's sampling time"
-                               f"{refused}")
+                               f"while SimDiff takes {per['simdiff']:.1f} s "
+                               f"({per['simdiff'] / per['backbone']:.2f}x the backbone: the adapters' share of a "
+                               f"small network): the ratio reaches {claim:g} only if the projections take "
+                               f"{claim:g} x SimDiff's time minus the backbone's, "
+                               f"{claim * per['simdiff'] - per['backbone']:.1f} s{refused}")
         out.append((name, f"{ratio:.1f}x", ok, cause))
     first = results.timing.get("first_sample_s")
     if first is not None:
