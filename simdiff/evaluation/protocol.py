@@ -291,14 +291,15 @@ class Generator:
             return None
         return functools.partial(project_with_threads, threads=self.physics_threads)
 
-    def run_chunks(self, chunks: Sequence[Chunk], shared_prefix: bool = False) -> list[ChunkResult]:
-        """Sample ``chunks`` (in the workers when there are some), results in order. ``shared_prefix``: plain
-        chunks keep their chains, PhysDiff chunks go on from a kept chain of the same :attr:`Chunk.key`."""
+    def run_chunks(self, chunks: Sequence[Chunk], shared_prefix: bool = False, here: bool = False) -> list[ChunkResult]:
+        """Sample ``chunks`` (in the workers when there are some, unless ``here``), results in order.
+        ``shared_prefix``: plain chunks keep their chains, PhysDiff chunks go on from a kept chain of the same
+        :attr:`Chunk.key` (never for timing: the kept steps' seconds are the plain run's)."""
         jobs = []
         for c in chunks:
             start = self._prefixes.pop(c.key, None) if shared_prefix and c.physdiff is not None else None
             jobs.append((c, shared_prefix and c.physdiff is None, start))
-        if self.workers is not None:
+        if self.workers is not None and not here:
             results = self.workers.sample(jobs)
         else:
             results = [self.sample_chunk(*job) for job in jobs]
@@ -314,18 +315,13 @@ class Generator:
                   gravity: float = EARTH, wind: Sequence[float] = (0.0, 0.0), physdiff: str | None = None,
                   shared_prefix: bool = False) -> tuple[list[np.ndarray], float, float]:
         """Raw (length_i, 263) features for each prompt, the wall time and the PhysDiff projection seconds, sampled
-        here (never in the workers: the timing section calls this). Projections the simulator refused are counted
+        here, never in the workers (the timing section calls this). Projections the simulator refused are counted
         in ``self.skipped_projections``. ``physdiff``: a physics projection mode ("fast"/"quality") to sample with
         PhysDiff's projection at the paper's steps, under the same environment. ``shared_prefix``: see
-        :meth:`run_chunks`. Never for timing."""
+        :meth:`run_chunks`."""
         chunk = Chunk(tuple(prompts), tuple(int(n) for n in lengths), sampler, float(alpha), int(seed),
                       float(gravity), (float(wind[0]), float(wind[1])), physdiff)
-        start = self._prefixes.pop(chunk.key, None) if shared_prefix and physdiff is not None else None
-        r = self.sample_chunk(chunk, keep=shared_prefix and physdiff is None, start=start)
-        self.projections += r.projections
-        self.skipped_projections += r.refused
-        if r.kept is not None:
-            self._prefixes[chunk.key] = r.kept
+        r, = self.run_chunks([chunk], shared_prefix, here=True)
         return r.features, r.wall_s, r.projection_s
 
     def set_chunks(self, prompts: Sequence[str], lengths: Sequence[int], sampler: str, alpha: float, seed: int,
