@@ -27,8 +27,7 @@ _GENERATOR: Any = None  # the worker's own Generator, built once by _start
 
 def _start(name: str, checkpoint: Any, text_encoder_path: str | None, tokenizer_path: str | None, guidance: float,
            chunk: int, torch_threads: int, physics_threads: int) -> None:
-    os.environ.setdefault("OMP_WAIT_POLICY", "PASSIVE")
-    import torch
+    import torch  # already in: unpickling the checkpoint imported it (OMP settings come from the parent's env)
 
     from simdiff.evaluation.protocol import Generator
     from simdiff.generation import LoadedModel
