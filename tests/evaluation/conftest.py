@@ -96,3 +96,15 @@ def tiny_model(tiny_library, tmp_path_factory):
     path = save_checkpoint(tmp_path_factory.mktemp("model") / "tiny" / "model.pt", model, stats=stats,
                            meta={"note": "untrained tiny model for the report test"})
     return load_model(path)
+
+
+@pytest.fixture(scope="module")
+def one_thread():
+    """One torch thread: the tiny model's steps are overhead-bound, and the machine is shared (worker processes
+    take this process's count, so both sides of a comparison run alike)."""
+    import torch
+
+    before = torch.get_num_threads()
+    torch.set_num_threads(1)
+    yield
+    torch.set_num_threads(before)

@@ -4,7 +4,6 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-import torch
 
 from simdiff.errors import ConfigError
 from simdiff.evaluation.parallel import Workers, default_processes, usable_cores
@@ -12,14 +11,6 @@ from simdiff.evaluation.protocol import Generator, joints_of, run_evaluation, tr
 
 PROMPTS = ["a person walks forward.", "a person jumps up high.", "a person squats twice."]
 LENGTHS = [48, 20, 36]
-
-
-@pytest.fixture(scope="module")
-def one_thread():
-    before = torch.get_num_threads()
-    torch.set_num_threads(1)
-    yield
-    torch.set_num_threads(before)
 
 
 @pytest.fixture(scope="module")

@@ -9,7 +9,6 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-import torch
 from PIL import Image
 
 from simdiff.errors import ConfigError
@@ -17,15 +16,7 @@ from simdiff.evaluation.protocol import EvalConfig, Generator, run_evaluation
 from simdiff.evaluation.report import REPORT_FILE, RESULTS_FILE, write_report
 
 ALPHAS = (0.1, 1.0)
-
-
-@pytest.fixture(scope="module", autouse=True)
-def one_thread():
-    """One torch thread: the tiny model's steps are overhead-bound, and the machine is shared."""
-    before = torch.get_num_threads()
-    torch.set_num_threads(1)
-    yield
-    torch.set_num_threads(before)
+pytestmark = pytest.mark.usefixtures("one_thread")
 
 
 @pytest.fixture(scope="module")
