@@ -274,7 +274,7 @@ class CLIPTextEncoder(TextEncoder):
             self._model = convert_openai_clip_text(state, self._tokenizer)
         else:
             self._load_folder(path, tokenizer)
-        self._model.eval().requires_grad_(False)
+        _own_weights(self._model).eval().requires_grad_(False)
         proj = int(self._model.config.projection_dim)
         if proj != self.dim:
             raise ConfigError(f"text encoder: {path} projects to {proj} dimensions; CLIP ViT-B/32 gives {self.dim}")
@@ -301,6 +301,16 @@ class CLIPTextEncoder(TextEncoder):
         tokens = self._tokenizer(prompts, padding=True, truncation=True, max_length=self.max_tokens + 2,
                                  return_tensors="pt")
         return self._model(input_ids=tokens["input_ids"], attention_mask=tokens["attention_mask"]).text_embeds
+
+
+def _own_weights(model: torch.nn.Module) -> torch.nn.Module:
+    """Give every weight its own freshly allocated (64-byte aligned) storage. Weights read from safetensors sit
+    at the file's offsets in a memory map, and the matrix kernels round unaligned data differently, so the same
+    CLIP read from a folder and from OpenAI's file would otherwise differ in the last bits (7e-7)."""
+    with torch.no_grad():
+        for tensor in (*model.parameters(), *model.buffers()):
+            tensor.data = tensor.data.clone()
+    return model
 
 
 _ENCODERS: dict[tuple[str, str | None, str | None], TextEncoder] = {}
