@@ -27,6 +27,16 @@ from pathlib import Path
 PARTS_DIR = ".partial"
 
 
+def _positive(text: str) -> int:
+    try:
+        value = int(text)
+    except ValueError:
+        value = 0
+    if value < 1:
+        raise argparse.ArgumentTypeError(f"expected an integer >= 1, got {text!r}")
+    return value
+
+
 def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="simdiff-eval", description=__doc__.split("\n")[0],
                                 epilog=__doc__.split("\n", 2)[2], formatter_class=argparse.RawDescriptionHelpFormatter)
@@ -44,8 +54,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--resume", action="store_true",
                    help="go on from the parts an interrupted run of the same evaluation left in OUT/.partial")
     p.add_argument("--from-results", metavar="JSON", help="re-render OUT from a results.json; measure nothing")
-    p.add_argument("--threads", type=int, default=1, help="torch CPU threads per process (1: steadiest)")
-    p.add_argument("--workers", type=int,
+    p.add_argument("--threads", type=_positive, default=1, help="torch CPU threads per process (1: steadiest)")
+    p.add_argument("--workers", type=_positive,
                    help="processes to sample and project in (default: one per --threads cores; 1: all in this one)")
     return p
 

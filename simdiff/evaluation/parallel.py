@@ -62,8 +62,7 @@ def default_processes(torch_threads: int = 1) -> int:
 class Workers:
     """``processes`` worker processes, each with a :class:`~simdiff.evaluation.protocol.Generator` over the same
     loaded model (``torch_threads`` torch threads each; physics rollouts on twice a worker's share of the
-    cores). A context
-    manager; :meth:`close` stops them."""
+    cores). A context manager; :meth:`close` stops them."""
 
     def __init__(self, loaded: Any, guidance: float, chunk: int, processes: int, torch_threads: int = 1) -> None:
         self.processes = processes

@@ -161,6 +161,10 @@ def test_cli_help_and_usage_errors(capsys):
     assert exc.value.code == 0 and "simdiff-eval --quick" in capsys.readouterr().out
     assert main(["--quick", "--samples", "40", "--out", "unused"]) == 2
     assert "multiples of 32" in capsys.readouterr().err
+    for flag, value in (("--workers", "0"), ("--threads", "two")):
+        with pytest.raises(SystemExit) as exc:
+            main(["--quick", flag, value, "--out", "unused"])
+        assert exc.value.code == 2 and f"{flag}: expected an integer >= 1, got '{value}'" in capsys.readouterr().err
 
 
 def test_full_and_quick_configs_are_plain_data():
