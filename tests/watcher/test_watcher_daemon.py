@@ -306,4 +306,6 @@ def test_unknown_model_is_refused_when_accepted_and_user_models_are_accepted(run
     (models / "half-copied" / "model.pt").write_bytes(b"copy finished")
     drop(d.root, "half.json", {"prompt": "walk", "frames": 20, "model": "half-copied"})
     wait_for(lambda: done(d.root, "half"), 15, "the model added to --models DIR to be accepted")
-    assert failed(d.root, "half") is None and listing(d.root / "processing") == []
+    # the result is published before the claim is dropped (claims.commit), so the claim may outlive it briefly
+    wait_for(lambda: listing(d.root / "processing") == [], 5, "the claim to be removed after the commit")
+    assert failed(d.root, "half") is None
