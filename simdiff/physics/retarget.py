@@ -179,7 +179,7 @@ def solve_ik(humanoid: Humanoid, targets: np.ndarray, iterations: tuple[int, int
     jac = np.zeros((rows, nv))
     resid = np.zeros(rows)
     eye = np.eye(nv) * IK_DAMPING ** 2
-    up = np.array([0.0, 0.0, 1.0])
+    rot_axis = np.zeros(3)  # lateral x up, written out: np.cross's overhead was a third of an iteration
     q = _initial_qpos(model, targets[0])
     out = np.zeros((len(targets), model.nq))
     err = np.zeros(len(targets))
@@ -198,7 +198,8 @@ def solve_ik(humanoid: Humanoid, targets: np.ndarray, iterations: tuple[int, int
                 mujoco.mj_jacBody(model, data, None, jacr, body)
                 row = 3 * len(bodies) + k
                 resid[row] = -ROLL_WEIGHT * lateral[2]
-                jac[row] = ROLL_WEIGHT * np.cross(lateral, up) @ jacr
+                rot_axis[0], rot_axis[1] = lateral[1], -lateral[0]  # = np.cross(lateral, (0, 0, 1)), exactly
+                jac[row] = ROLL_WEIGHT * rot_axis @ jacr
             dq = np.linalg.solve(jac.T @ jac + eye, jac.T @ resid)
             mujoco.mj_integratePos(model, q, dq, 1.0)
             q[hinge_q] = np.clip(q[hinge_q], lo, hi)
