@@ -5,10 +5,10 @@ Why processes: the evaluation's network is small (d 256, 4 layers), so torch's i
 processes each run at one thread's full speed. Physics projections do scale on rollout threads (a 6 s walk,
 fast mode: 7.6 s on one, 4.7 s on two), so each worker projects on twice its share of the cores: when both
 workers project at once the threads share the cores (on 2 cores 7.2 s each, against 6.4-7.3 s with one thread
-each), and when only one does (the last chunk of a row) it also gets its idle neighbour's share. The work is
-independent chunks of draws (and single projections), each a pure function of its inputs, so where a chunk runs
-never changes its result: a run with workers equals one without, bit for bit, when the torch thread count per
-process is the same (text embeddings included: :mod:`simdiff.text` encodes one prompt at a time for this).
+each), and when only one does (the last job of a table) it also gets its idle neighbour's share. The work is
+independent jobs (chunks of draws, single projections; :class:`~simdiff.evaluation.schedule.Schedule` picks the
+order), each a pure function of its inputs, so where a job runs never changes its result: a run with workers
+equals one without, bit for bit, when the torch thread count per process is the same (text embeddings included: :mod:`simdiff.text` encodes one prompt at a time for this).
 
 Workers start by ``spawn`` (a fork of a process that already ran OpenMP or MuJoCo threads may hang) and receive
 the loaded checkpoint itself, so a checkpoint with stats given at load time travels as loaded.
@@ -18,9 +18,7 @@ from __future__ import annotations
 import concurrent.futures
 import multiprocessing
 import os
-from typing import Any, Sequence
-
-import numpy as np
+from typing import Any
 
 _GENERATOR: Any = None  # the worker's own Generator, built once by _start
 
@@ -38,15 +36,8 @@ def _start(name: str, checkpoint: Any, text_encoder_path: str | None, tokenizer_
                            physics_threads=physics_threads)
 
 
-def _sample(job: tuple[Any, bool, Any]) -> Any:
-    return _GENERATOR.sample_chunk(*job)
-
-
-def _track(job: tuple[np.ndarray, str, int]) -> bool | None:
-    from simdiff.evaluation.protocol import track_one
-
-    joints, mode, seed = job
-    return track_one(joints, mode, seed, threads=_GENERATOR.physics_threads)
+def _run(job: tuple[str, tuple[Any, ...]]) -> Any:
+    return _GENERATOR.run_job(job)
 
 
 def usable_cores() -> int:
@@ -62,7 +53,7 @@ def default_processes(torch_threads: int = 1) -> int:
 class Workers:
     """``processes`` worker processes, each with a :class:`~simdiff.evaluation.protocol.Generator` over the same
     loaded model (``torch_threads`` torch threads each; physics rollouts on twice a worker's share of the
-    cores). A context manager; :meth:`close` stops them."""
+    cores) that runs the jobs :meth:`submit` hands it. A context manager; :meth:`close` stops them."""
 
     def __init__(self, loaded: Any, guidance: float, chunk: int, processes: int, torch_threads: int = 1) -> None:
         self.processes = processes
@@ -72,16 +63,9 @@ class Workers:
             initargs=(loaded.name, loaded.checkpoint, loaded.text_encoder_path, loaded.tokenizer_path, guidance,
                       chunk, torch_threads, self.physics_threads))
 
-    def sample(self, jobs: Sequence[tuple[Any, bool, Any]]) -> list[Any]:
-        """``Generator.sample_chunk(chunk, keep, start)`` for each job, in the workers; results in job order.
-        The costliest chunks go first, so the last ones to finish are short."""
-        order = sorted(range(len(jobs)), key=lambda i: -jobs[i][0].cost)
-        futures = {i: self._pool.submit(_sample, jobs[i]) for i in order}
-        return [futures[i].result() for i in range(len(jobs))]
-
-    def track(self, joints: Sequence[np.ndarray], mode: str, seed: int = 0) -> list[bool | None]:
-        """:func:`~simdiff.evaluation.protocol.track_one` of each motion, in the workers, in order."""
-        return list(self._pool.map(_track, [(np.asarray(j), mode, seed) for j in joints]))
+    def submit(self, job: tuple[str, tuple[Any, ...]]) -> concurrent.futures.Future:
+        """Start :meth:`~simdiff.evaluation.protocol.Generator.run_job` of ``job`` in a worker."""
+        return self._pool.submit(_run, job)
 
     def close(self) -> None:
         self._pool.shutdown(wait=True, cancel_futures=True)

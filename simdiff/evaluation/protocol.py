@@ -19,6 +19,7 @@ near the draws' mean length instead of the 196-frame maximum.
 """
 from __future__ import annotations
 
+import concurrent.futures
 import contextlib
 import dataclasses
 import functools
@@ -41,6 +42,7 @@ from simdiff.errors import ConfigError, SimDiffError
 from simdiff.evaluation import environment_response as er
 from simdiff.evaluation import text_motion as tm
 from simdiff.evaluation.physics_metrics import physics_metrics
+from simdiff.evaluation.schedule import Schedule
 
 log = logging.getLogger(__name__)
 
@@ -206,14 +208,15 @@ class ChunkResult:
     projections: int = 0
     refused: int = 0  # projections the simulator refused (a malformed predicted x0; the model's x0 was kept)
     kept: tuple[Any, float] | None = None  # the plain chain at the first PhysDiff step and the seconds to get there
+    shared_steps: int = 0  # a PhysDiff chunk: network steps taken over from a plain chunk's kept chain
 
 
 class Generator:
     """Batched sampling of a loaded model for many prompts of different lengths (the evaluation's workhorse).
 
-    ``workers``: a :class:`simdiff.evaluation.parallel.Workers` pool to sample the chunks of a set in (each
-    chunk's result does not depend on where it runs); None samples here. ``physics_threads``: MuJoCo rollout
-    threads of PhysDiff's projections (None: the controller mode's own).
+    ``workers``: a :class:`simdiff.evaluation.parallel.Workers` pool to run the jobs in (a job's result does not
+    depend on where it runs); None runs them here. ``physics_threads``: MuJoCo rollout threads of the projections
+    (None: the controller mode's own).
     """
 
     def __init__(self, loaded: Any, guidance: float = 2.5, chunk: int = 8, *, workers: Any = None,
@@ -228,12 +231,15 @@ class Generator:
         self.workers = workers
         self.physics_threads = physics_threads
         self._make_sampler = lambda name: make_sampler(name, self.ckpt.config.schedule)
+        self._steps: dict[str, int] = {}  # sampler name -> network steps (for scheduling priorities)
         self.mean = np.asarray(self.ckpt.mean, dtype=np.float64)
         self.std = np.asarray(self.ckpt.std, dtype=np.float64)
         self.projections = self.skipped_projections = 0  # PhysDiff projections run / refused, running totals
-        # The plain chains of the last run_set(shared_prefix=True), each kept at its sampler's first PhysDiff step
-        # with the seconds it took to get there: a PhysDiff run of the same chunk goes on from there.
-        self._prefixes: dict[tuple[Any, ...], tuple[Any, float]] = {}
+
+    @property
+    def slots(self) -> int:
+        """Jobs to keep in flight: one per worker process, or one here."""
+        return self.workers.processes if self.workers is not None else 1
 
     def phi(self, batch: int, gravity: float, wind: Sequence[float]) -> torch.Tensor | None:
         if not self.loaded.has_adapters:
@@ -282,6 +288,7 @@ class Generator:
             result.projection_s = hook.projection_seconds
             result.projections = len(hook.records)
             result.refused = sum(r.success is None for r in hook.records)
+            result.shared_steps = 0 if start is None else chain.num_steps - 1 - start[0].index
         result.wall_s = time.perf_counter() - t0 + (0.0 if start is None else start[1])
         feats = x[:, :, 0, :].permute(0, 2, 1).numpy().astype(np.float64) * self.std + self.mean
         result.features = [feats[i, :n].astype(np.float32) for i, n in enumerate(chunk.lengths)]
@@ -292,37 +299,103 @@ class Generator:
             return None
         return functools.partial(project_with_threads, threads=self.physics_threads)
 
-    def run_chunks(self, chunks: Sequence[Chunk], shared_prefix: bool = False, here: bool = False) -> list[ChunkResult]:
-        """Sample ``chunks`` (in the workers when there are some, unless ``here``), results in order.
-        ``shared_prefix``: plain chunks keep their chains, PhysDiff chunks go on from a kept chain of the same
-        :attr:`Chunk.key` (never for timing: the kept steps' seconds are the plain run's)."""
-        jobs = []
-        for c in chunks:
-            start = self._prefixes.pop(c.key, None) if shared_prefix and c.physdiff is not None else None
-            jobs.append((c, shared_prefix and c.physdiff is None, start))
+    # ---------------------------------------------------------------------------------- jobs
+    def run_job(self, job: tuple[str, tuple[Any, ...]]) -> Any:
+        """Run one job here: ``("sample", (chunk, keep, start))`` -> :meth:`sample_chunk`; ``("track", (joints,
+        mode, seed))`` -> :func:`track_one` on this generator's physics threads. Workers run the same."""
+        kind, payload = job
+        if kind == "sample":
+            return self.sample_chunk(*payload)
+        if kind == "track":
+            joints, mode, seed = payload
+            return track_one(joints, mode, seed, threads=self.physics_threads)
+        raise ValueError(f"unknown job kind {kind!r}")
+
+    def submit(self, job: tuple[str, tuple[Any, ...]], here: bool = False) -> concurrent.futures.Future:
+        """Start ``job`` in the workers; with none (or ``here``) run it now and return it done."""
         if self.workers is not None and not here:
-            results = self.workers.sample(jobs)
-        else:
-            results = [self.sample_chunk(*job) for job in jobs]
-        for c, r in zip(chunks, results):
+            return self.workers.submit(job)
+        future: concurrent.futures.Future = concurrent.futures.Future()
+        try:
+            future.set_result(self.run_job(job))
+        except Exception as exc:  # re-raised by future.result(), as a worker's would be
+            future.set_exception(exc)
+        return future
+
+    def schedule(self, here: bool = False) -> Schedule:
+        """An empty :class:`~simdiff.evaluation.schedule.Schedule` over this generator's workers (or here)."""
+        return Schedule(functools.partial(self.submit, here=here), 1 if here else self.slots)
+
+    def priority(self, chunk: Chunk, unlocks: bool = False) -> tuple[float, float]:
+        """Scheduling priority of a chunk: first the plain chunks whose chain a PhysDiff chunk waits for (the
+        critical path), then PhysDiff chunks (physics-bound, the largest jobs), then the other plain chunks;
+        within each, the costliest first. Tracked-rate projections (:data:`TRACK_PRIORITY`) come last."""
+        if chunk.physdiff is not None:
+            return (2.0, float(sum(chunk.lengths)))
+        if chunk.sampler not in self._steps:
+            self._steps[chunk.sampler] = self._make_sampler(chunk.sampler).num_steps
+        return (3.0 if unlocks else 1.0, float(self._steps[chunk.sampler] * chunk.cost))
+
+    def sample_sets(self, sets: Sequence[Sequence[Chunk]], *, schedule: Schedule | None = None,
+                    on_set: Callable[[int, list[ChunkResult]], Any] | None = None,
+                    here: bool = False) -> list[list[ChunkResult]]:
+        """Sample every chunk of ``sets`` (each a list of chunks); results per set, in chunk order.
+
+        A PhysDiff chunk with a plain chunk of the same :attr:`Chunk.key` among these sets goes on from that
+        chunk's chain, kept at the first projection step (the same result bit for bit, without repeating the
+        shared steps; its wall time still counts them). ``on_set(i, results)`` is called as set ``i`` completes.
+        With ``schedule`` the jobs join it and the caller runs it (with other jobs of its own); without, they run
+        now, in the workers unless ``here``."""
+        own = schedule is None
+        schedule = self.schedule(here) if own else schedule
+        results: list[list[Any]] = [[None] * len(s) for s in sets]
+        left = [len(s) for s in sets]
+        plain = {c.key for s in sets for c in s if c.physdiff is None}
+        waiting: dict[tuple[Any, ...], list[tuple[int, int, Chunk]]] = {}  # key -> PhysDiff chunks waiting for it
+        for i, s in enumerate(sets):
+            for j, c in enumerate(s):
+                if c.physdiff is not None and c.key in plain:
+                    waiting.setdefault(c.key, []).append((i, j, c))
+
+        def add(i: int, j: int, c: Chunk, start: tuple[Any, float] | None = None) -> None:
+            keep = c.physdiff is None and c.key in waiting
+            schedule.add(("sample", (c, keep, start)), self.priority(c, keep),
+                         lambda r: done(i, j, c, r))
+
+        def done(i: int, j: int, c: Chunk, r: ChunkResult) -> None:
+            if c.physdiff is None:
+                for wi, wj, wc in waiting.pop(c.key, []):
+                    add(wi, wj, wc, r.kept)  # kept None (nothing to share): it runs whole
+                r.kept = None
             self.projections += r.projections
             self.skipped_projections += r.refused
-            if r.kept is not None:
-                self._prefixes[c.key] = r.kept
-                r.kept = None
+            results[i][j] = r
+            left[i] -= 1
+            if left[i] == 0 and on_set is not None:
+                on_set(i, results[i])
+
+        for i, s in enumerate(sets):
+            for j, c in enumerate(s):
+                if not (c.physdiff is not None and c.key in plain):
+                    add(i, j, c)
+        if own:
+            schedule.run()
         return results
 
+    def run_chunks(self, chunks: Sequence[Chunk], here: bool = False) -> list[ChunkResult]:
+        """Sample ``chunks`` (in the workers when there are some, unless ``here``), results in order."""
+        return self.sample_sets([list(chunks)], here=here)[0]
+
     def run_chunk(self, prompts: Sequence[str], lengths: Sequence[int], sampler: str, alpha: float, seed: int,
-                  gravity: float = EARTH, wind: Sequence[float] = (0.0, 0.0), physdiff: str | None = None,
-                  shared_prefix: bool = False) -> tuple[list[np.ndarray], float, float]:
+                  gravity: float = EARTH, wind: Sequence[float] = (0.0, 0.0),
+                  physdiff: str | None = None) -> tuple[list[np.ndarray], float, float]:
         """Raw (length_i, 263) features for each prompt, the wall time and the PhysDiff projection seconds, sampled
         here, never in the workers (the timing section calls this). Projections the simulator refused are counted
         in ``self.skipped_projections``. ``physdiff``: a physics projection mode ("fast"/"quality") to sample with
-        PhysDiff's projection at the paper's steps, under the same environment. ``shared_prefix``: see
-        :meth:`run_chunks`."""
+        PhysDiff's projection at the paper's steps, under the same environment."""
         chunk = Chunk(tuple(prompts), tuple(int(n) for n in lengths), sampler, float(alpha), int(seed),
                       float(gravity), (float(wind[0]), float(wind[1])), physdiff)
-        r, = self.run_chunks([chunk], shared_prefix, here=True)
+        r, = self.run_chunks([chunk], here=True)
         return r.features, r.wall_s, r.projection_s
 
     def set_chunks(self, prompts: Sequence[str], lengths: Sequence[int], sampler: str, alpha: float, seed: int,
@@ -337,20 +410,26 @@ class Generator:
             where.append(idx)
         return chunks, where
 
-    def run_set(self, prompts: Sequence[str], lengths: Sequence[int], sampler: str, alpha: float, seed: int,
-                physdiff: str | None = None, shared_prefix: bool = False) -> tuple[list[np.ndarray], float]:
-        """Like :meth:`run_chunk` for any number of prompts: chunks of similar length, results in input order,
-        and the chunks' sampling seconds summed (with workers the chunks overlap in time).
-        A plain run with ``shared_prefix`` replaces the chains kept by the previous one."""
-        if shared_prefix and physdiff is None:
-            self._prefixes.clear()
-        chunks, where = self.set_chunks(prompts, lengths, sampler, alpha, seed, physdiff)
-        out: list[np.ndarray | None] = [None] * len(prompts)
-        results = self.run_chunks(chunks, shared_prefix)
+    @staticmethod
+    def in_input_order(where: Sequence[np.ndarray], results: Sequence[ChunkResult]) -> list[np.ndarray]:
+        """A set's features back in the order of its prompts (``where`` from :meth:`set_chunks`)."""
+        out: list[Any] = [None] * sum(len(idx) for idx in where)
         for idx, r in zip(where, results):
             for i, f in zip(idx, r.features):
                 out[i] = f
-        return out, sum(r.wall_s for r in results)  # type: ignore[return-value]
+        return out
+
+    def run_set(self, prompts: Sequence[str], lengths: Sequence[int], sampler: str, alpha: float, seed: int,
+                physdiff: str | None = None) -> tuple[list[np.ndarray], float]:
+        """Like :meth:`run_chunk` for any number of prompts: chunks of similar length, results in input order,
+        and the chunks' sampling seconds summed (with workers the chunks overlap in time)."""
+        chunks, where = self.set_chunks(prompts, lengths, sampler, alpha, seed, physdiff)
+        results = self.run_chunks(chunks)
+        return self.in_input_order(where, results), sum(r.wall_s for r in results)
+
+
+#: Scheduling priority of a tracked-rate projection (below every chunk: short jobs fill the end of a table).
+TRACK_PRIORITY = 0.0
 
 
 def project_with_threads(joints: Any, env: Any, mode: str = "quality", seed: int = 0, *, threads: int) -> Any:
@@ -399,7 +478,11 @@ def tracked_rate(joints: Sequence[np.ndarray], mode: str, seed: int = 0,
     run in ``workers`` (a :class:`simdiff.evaluation.parallel.Workers`) when given."""
     if not joints:
         return None, 0, 0
-    verdicts = workers.track(joints, mode, seed) if workers is not None else [track_one(j, mode, seed) for j in joints]
+    if workers is not None:
+        futures = [workers.submit(("track", (np.asarray(j), mode, seed))) for j in joints]
+        verdicts = [f.result() for f in futures]
+    else:
+        verdicts = [track_one(j, mode, seed) for j in joints]
     return sum(v is True for v in verdicts) / len(joints), len(joints), sum(v is None for v in verdicts)
 
 
@@ -451,6 +534,30 @@ class _Parts:
         os.replace(tmp, path)
 
 
+@dataclasses.dataclass(frozen=True)
+class RowSpec:
+    """What one table row measures: ``n`` draws x ``reps`` replications of a method (``physdiff``: with the
+    physics projection), and whether its first samples' tracked rate is measured."""
+
+    method: str  # "ground truth", "backbone", "physdiff", "simdiff"
+    sampler: str | None
+    alpha: float | None
+    n: int
+    reps: int
+    physdiff: bool = False
+    track: bool = True
+
+    @property
+    def part(self) -> str:
+        """Its name in the parts folder."""
+        return (f"row {self.method} {self.sampler} {self.alpha} {self.n}x{self.reps}"
+                f"{' projected' if self.physdiff else ''}{'' if self.track else ' untracked'}")
+
+    @property
+    def label(self) -> str:
+        return f"{self.method} {self.sampler or ''} alpha={self.alpha}"
+
+
 class _Run:
     def __init__(self, loaded: Any, data: Path, config: EvalConfig, evaluator: Any,
                  progress: Callable[[str], Any] | None, parts: "_Parts | None" = None, workers: Any = None) -> None:
@@ -473,68 +580,119 @@ class _Run:
         order = np.concatenate([rng.permutation(len(self.test)) for _ in range(-(-n // len(self.test)))])[:n]
         return self.test.draws(rng, order)
 
-    def _row(self, method: str, sampler: str | None, alpha: float | None, n: int, reps: int,
-             physdiff: bool = False, track: bool = True) -> Row:
-        name = (f"row {method} {sampler} {alpha} {n}x{reps}"
-                f"{' projected' if physdiff else ''}{'' if track else ' untracked'}")
-        if self.parts is not None and (done := self.parts.get(name)) is not None:
-            self.progress(f"table: {method} {sampler or ''} alpha={alpha}: measured earlier, kept")
-            return done
-        row = self._measure_row(method, sampler, alpha, n, reps, physdiff, track)
-        if self.parts is not None:
-            self.parts.put(name, row)
-        return row
+    def _rows(self, specs: Sequence[RowSpec]) -> list[Row]:
+        """Measure table rows together: every row's chunks and tracked-rate projections are jobs of one
+        :class:`~simdiff.evaluation.schedule.Schedule`, so no worker waits for one row to end before the next
+        starts (the same results as one row at a time: each job is a pure function of its inputs). A PhysDiff
+        row goes on from the chains of the backbone row with the same draws. Each row is kept in the parts
+        folder as it completes; rows found there are not measured again."""
+        rows: list[Row | None] = [self.parts.get(s.part) if self.parts is not None else None for s in specs]
+        for s, row in zip(specs, rows):
+            if row is not None:
+                self.progress(f"table: {s.label}: measured earlier, kept")
+        todo = [i for i, row in enumerate(rows) if row is None]
+        if not todo:
+            return rows  # type: ignore[return-value]
+        cfg, gen = self.cfg, self.gen
+        schedule = gen.schedule()
+        feats: dict[int, list[Any]] = {i: [None] * specs[i].reps for i in todo}
+        chunk_results: dict[int, list[ChunkResult]] = {i: [] for i in todo}
+        sets: list[list[Chunk]] = []
+        owners: list[tuple[int, int, list[np.ndarray]]] = []  # per set: row, replication, positions per chunk
+        for i in todo:
+            s = specs[i]
+            for r in range(s.reps):
+                draws = self.draws[r][: s.n]
+                if s.method == "ground truth":
+                    feats[i][r] = [d.motion for d in draws]
+                    continue
+                chunks, where = gen.set_chunks([d.caption.text for d in draws], [d.length for d in draws],
+                                               s.sampler, s.alpha, seed=cfg.seed * 100 + r,
+                                               physdiff=cfg.projection_mode if s.physdiff else None)
+                sets.append(chunks)
+                owners.append((i, r, where))
+        sets_left = {i: sum(o[0] == i for o in owners) for i in todo}
 
-    def _measure_row(self, method: str, sampler: str | None, alpha: float | None, n: int, reps: int,
-                     physdiff: bool, track: bool) -> Row:
-        self.progress(f"table: {method} {sampler or ''} alpha={alpha}")
-        per_rep, all_joints, wall = [], [], 0.0
-        projections, skipped = self.gen.projections, self.gen.skipped_projections
-        for r in range(reps):
-            draws = self.draws[r][:n]
-            rng = np.random.default_rng([self.cfg.seed, r, 7])
-            real = None
-            if method == "ground truth":
-                feats = [d.motion for d in draws]
-                real = [d.motion for d in self._draws(1000 + r, n)]  # an independent draw of the same split
-            else:
-                feats, w = self.gen.run_set([d.caption.text for d in draws], [d.length for d in draws], sampler,
-                                            alpha, seed=self.cfg.seed * 100 + r,
-                                            physdiff=self.cfg.projection_mode if physdiff else None,
-                                            shared_prefix=method in ("backbone", "physdiff"))
-                wall += w
-            if n >= tm.R_PRECISION_BATCH:
-                per_rep.append(text_metrics(self.ev, draws, feats, rng, real))
-            all_joints.append(joints_of(feats))
-        tried = all_joints[0][: self.cfg.tracked_samples] if track else []
-        rate, tried_n, refused = tracked_rate(tried, self.cfg.projection_mode, workers=self.workers)
-        notes = [] if n >= tm.R_PRECISION_BATCH else [f"text metrics need {tm.R_PRECISION_BATCH} samples, got {n}"]
-        if physdiff:
-            notes.append(f"{self.gen.skipped_projections - skipped} of {self.gen.projections - projections} "
-                         "projections refused by the simulator (the model's x0 kept there)")
-        note = "; ".join(notes)
-        return Row(method, sampler, alpha, n, reps, _summaries(per_rep),
-                   pooled_physics([j for rep in all_joints for j in rep]), rate, tried_n, refused,
-                   round(wall, 2), note)
+        def finish(i: int, joints: list[list[np.ndarray]], per_rep: list[dict[str, float]],
+                   verdicts: list[bool | None]) -> None:
+            s = specs[i]
+            notes = [] if s.n >= tm.R_PRECISION_BATCH else [f"text metrics need {tm.R_PRECISION_BATCH} samples, "
+                                                            f"got {s.n}"]
+            if s.physdiff:
+                results = chunk_results[i]
+                notes.append(f"{sum(r.refused for r in results)} of {sum(r.projections for r in results)} "
+                             "projections refused by the simulator (the model's x0 kept there)")
+            rate = sum(v is True for v in verdicts) / len(verdicts) if verdicts else None
+            row = Row(s.method, s.sampler, s.alpha, s.n, s.reps, _summaries(per_rep),
+                      pooled_physics([j for rep in joints for j in rep]), rate, len(verdicts),
+                      sum(v is None for v in verdicts), round(sum(r.wall_s for r in chunk_results[i]), 2),
+                      "; ".join(notes))
+            rows[i] = row
+            if self.parts is not None:
+                self.parts.put(s.part, row)
+            self.progress(f"table: {s.label}: done")
+
+        def sampled(i: int) -> None:
+            """Row ``i`` has all its samples: text metrics here, its tracked-rate projections into the schedule."""
+            s = specs[i]
+            per_rep, joints = [], []
+            for r in range(s.reps):
+                draws = self.draws[r][: s.n]
+                real = [d.motion for d in self._draws(1000 + r, s.n)] if s.method == "ground truth" else None
+                if s.n >= tm.R_PRECISION_BATCH:  # ground truth: against an independent draw of the same split
+                    per_rep.append(text_metrics(self.ev, draws, feats[i][r], np.random.default_rng([cfg.seed, r, 7]),
+                                                real))
+                joints.append(joints_of(feats[i][r]))
+            self.progress(f"table: {s.label}: sampled")
+            tried = joints[0][: cfg.tracked_samples] if s.track else []
+            verdicts: list[Any] = [None] * len(tried)
+            left = [len(tried)]
+
+            def verdict(k: int, v: bool | None) -> None:
+                verdicts[k] = v
+                left[0] -= 1
+                if left[0] == 0:
+                    finish(i, joints, per_rep, verdicts)
+
+            for k, j in enumerate(tried):
+                schedule.add(("track", (j, cfg.projection_mode, 0)), (TRACK_PRIORITY, float(len(j))),
+                             functools.partial(verdict, k))
+            if not tried:
+                finish(i, joints, per_rep, [])
+
+        def set_done(x: int, results: list[ChunkResult]) -> None:
+            i, r, where = owners[x]
+            feats[i][r] = gen.in_input_order(where, results)
+            chunk_results[i] += results
+            sets_left[i] -= 1
+            if sets_left[i] == 0:
+                sampled(i)
+
+        self.progress(f"table: {len(todo)} rows, {sum(map(len, sets))} chunks, in {gen.slots} process(es)")
+        for i in todo:
+            if sets_left[i] == 0:  # ground truth: nothing to sample
+                sampled(i)
+        gen.sample_sets(sets, schedule=schedule, on_set=set_done)
+        schedule.run()
+        return rows  # type: ignore[return-value]
 
     def table1(self) -> list[Row]:
         cfg = self.cfg
-        rows = [self._row("ground truth", None, None, cfg.samples, cfg.replications)]
+        specs = [RowSpec("ground truth", None, None, cfg.samples, cfg.replications)]
         for sampler in cfg.samplers:
             n, reps = (cfg.samples, cfg.replications) if sampler == "ddim50" else (cfg.ddpm_samples, 1)
-            rows.append(self._row("backbone", sampler, 0.0, n, reps))
-            rows.append(self._row("physdiff", sampler, 0.0, cfg.physdiff_samples, 1, physdiff=True))
+            specs.append(RowSpec("backbone", sampler, 0.0, n, reps))
+            specs.append(RowSpec("physdiff", sampler, 0.0, cfg.physdiff_samples, 1, physdiff=True))
             if self.simdiff_alpha is not None:
-                rows.append(self._row("simdiff", sampler, self.simdiff_alpha, n, reps))
-        return rows
+                specs.append(RowSpec("simdiff", sampler, self.simdiff_alpha, n, reps))
+        return self._rows(specs)
 
     def table2(self) -> list[Row]:
         if self.simdiff_alpha is None:
             return []
-        rows = [self._row("backbone", "ddim50", 0.0, self.cfg.sweep_samples, 1, track=False)]
-        for a in self.cfg.alphas:
-            rows.append(self._row("simdiff", "ddim50", a, self.cfg.sweep_samples, 1, track=False))
-        return rows
+        n = self.cfg.sweep_samples
+        return self._rows([RowSpec("backbone", "ddim50", 0.0, n, 1, track=False)]
+                          + [RowSpec("simdiff", "ddim50", a, n, 1, track=False) for a in self.cfg.alphas])
 
     # ---------------------------------------------------------------------------------- environment response
     def _response_chunk(self, prompt: str, gravity: float, wind: Sequence[float]) -> Chunk:

@@ -2,12 +2,15 @@
 processes, the tiny model, real PhysDiff projections in MuJoCo, compared bit for bit with the same work done here."""
 from __future__ import annotations
 
+import dataclasses
+
 import numpy as np
 import pytest
 
 from simdiff.errors import ConfigError
 from simdiff.evaluation.parallel import Workers, default_processes, usable_cores
-from simdiff.evaluation.protocol import Generator, joints_of, run_evaluation, tracked_rate
+from simdiff.evaluation.evaluator import load_evaluator
+from simdiff.evaluation.protocol import EvalConfig, Generator, _Run, joints_of, run_evaluation, tracked_rate
 
 PROMPTS = ["a person walks forward.", "a person jumps up high.", "a person squats twice."]
 LENGTHS = [48, 20, 36]
@@ -32,12 +35,24 @@ def test_a_set_sampled_in_workers_equals_the_set_sampled_here(tiny_model, worker
 def test_a_physdiff_set_goes_on_from_chains_kept_in_other_processes(tiny_model, workers):
     whole, _ = Generator(tiny_model, chunk=1).run_set(PROMPTS[:2], [20, 24], "ddim:6", 0.0, seed=2, physdiff="fast")
     gen = Generator(tiny_model, chunk=1, workers=workers)
-    gen.run_set(PROMPTS[:2], [20, 24], "ddim:6", 0.0, seed=2, shared_prefix=True)
-    assert len(gen._prefixes) == 2  # the workers' kept chains came back here
-    resumed, _ = gen.run_set(PROMPTS[:2], [20, 24], "ddim:6", 0.0, seed=2, physdiff="fast", shared_prefix=True)
-    for a, b in zip(whole, resumed):
+    plain, _ = gen.set_chunks(PROMPTS[:2], [20, 24], "ddim:6", 0.0, seed=2)
+    projected, where = gen.set_chunks(PROMPTS[:2], [20, 24], "ddim:6", 0.0, seed=2, physdiff="fast")
+    _, resumed = gen.sample_sets([plain, projected])
+    assert [r.shared_steps for r in resumed] == [2, 2]  # ddim:6 keeps its chain before index 3, in the workers
+    for a, b in zip(whole, gen.in_input_order(where, resumed)):
         np.testing.assert_array_equal(a, b)
-    assert not gen._prefixes and gen.projections == 8  # 2 samples x End4/Space1, counted here
+    assert gen.projections == 8  # 2 samples x End4/Space1, counted here
+
+
+def test_tables_measured_in_workers_equal_the_tables_measured_here(tiny_model, tiny_library, workers):
+    config = EvalConfig.quick(physdiff_samples=2, tracked_samples=2, alphas=(0.5, 1.0), chunk=8)
+    evaluator = load_evaluator()
+    here, there = (_Run(tiny_model, tiny_library, config, evaluator, None, workers=w) for w in (None, workers))
+    for rows_here, rows_there in ((here.table1(), there.table1()), (here.table2(), there.table2())):
+        assert [r.method for r in rows_there] == [r.method for r in rows_here]  # in table order
+        for a, b in zip(rows_here, rows_there):
+            assert dataclasses.replace(a, wall_s=0.0) == dataclasses.replace(b, wall_s=0.0), a.method
+    assert [r.tracked_n for r in here.table1()] == [2, 2, 2, 2]
 
 
 def test_tracked_rate_in_workers_equals_the_rate_here(tiny_model, workers):

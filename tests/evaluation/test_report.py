@@ -129,21 +129,21 @@ def test_generator_pairs_noise_and_keeps_input_order(tiny_model):
     np.testing.assert_array_equal(d[0], e[0])
 
 
-def test_a_physdiff_row_goes_on_from_the_backbone_rows_chain_with_the_same_result(tiny_model):
+def test_a_physdiff_set_goes_on_from_the_plain_chain_of_the_same_draws_with_the_same_result(tiny_model):
     prompts, lengths = ["a person jumps up high."], [20]
-    plain = Generator(tiny_model, chunk=1)
-    whole, _ = plain.run_set(prompts, lengths, "ddim:6", 0.0, seed=2, physdiff="fast")
-    shared = Generator(tiny_model, chunk=1)
-    shared.run_set(prompts, lengths, "ddim:6", 0.0, seed=2, shared_prefix=True)
-    (state, seconds), = shared._prefixes.values()
-    assert state.index == 3 and seconds > 0  # End4/Space1 of ddim:6: the chain is kept before index 3
-    resumed, _ = shared.run_set(prompts, lengths, "ddim:6", 0.0, seed=2, physdiff="fast", shared_prefix=True)
-    np.testing.assert_array_equal(resumed[0], whole[0])
-    assert not shared._prefixes and shared.projections == plain.projections == 4
-    # another chunk (here: another seed) finds no chain to go on from and runs whole
-    shared.run_set(prompts, lengths, "ddim:6", 0.0, seed=2, shared_prefix=True)
-    other, _ = shared.run_set(prompts, lengths, "ddim:6", 0.0, seed=3, physdiff="fast", shared_prefix=True)
-    assert len(shared._prefixes) == 1 and not np.array_equal(other[0], whole[0])
+    alone = Generator(tiny_model, chunk=1)
+    whole, _ = alone.run_set(prompts, lengths, "ddim:6", 0.0, seed=2, physdiff="fast")
+    gen = Generator(tiny_model, chunk=1)
+    plain, _ = gen.set_chunks(prompts, lengths, "ddim:6", 0.0, seed=2)
+    projected, _ = gen.set_chunks(prompts, lengths, "ddim:6", 0.0, seed=2, physdiff="fast")
+    other, _ = gen.set_chunks(prompts, lengths, "ddim:6", 0.0, seed=3, physdiff="fast")
+    (kept,), (resumed,), (whole_other,) = gen.sample_sets([plain, projected, other])
+    assert resumed.shared_steps == 2 and kept.kept is None  # End4/Space1 of ddim:6 starts at index 3
+    np.testing.assert_array_equal(resumed.features[0], whole[0])
+    assert resumed.wall_s > resumed.projection_s  # the shared steps' seconds still count
+    assert gen.projections == 2 * alone.projections == 8
+    # another seed has no plain chain of its draws here and runs whole
+    assert whole_other.shared_steps == 0 and not np.array_equal(whole_other.features[0], whole[0])
 
 
 def test_config_refuses_bad_sizes():
@@ -209,8 +209,8 @@ def test_an_interrupted_run_resumes_from_its_parts(tiny_model, tiny_library, tmp
     (parts / "row_simdiff_ddim50_0.5_32x1_untracked.pkl").unlink()
     messages: list[str] = []
     again = run_evaluation(tiny_model, tiny_library, config, progress=messages.append, parts=parts, resume=True)
-    measured = [m for m in messages if m.startswith("table:") and not m.endswith("kept")]
-    assert measured == ["table: simdiff ddim50 alpha=0.5"]
+    measured = [m for m in messages if m.startswith("table:") and m.endswith(": done")]
+    assert measured == ["table: simdiff ddim50 alpha=0.5: done"]
     assert again.to_dict()["table1"] == first.to_dict()["table1"]
     assert [r.physics for r in again.table2] == [r.physics for r in first.table2]  # same noise, same motions
     with pytest.raises(ConfigError, match="another evaluation"):
