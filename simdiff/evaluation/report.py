@@ -198,7 +198,8 @@ def _model_cause(results: EvalResults) -> str:
 
 
 def targets(results: EvalResults) -> list[tuple[str, str, bool | None, str]]:
-    """(target, measured, met (None = not measured), cause of a miss) for each target of the issue."""
+    """(target, measured, met (None = no verdict: not measured, or not measured reliably), cause of a miss or of
+    no verdict) for each target of the issue."""
     out: list[tuple[str, str, bool | None, str]] = []
     cause_model = _model_cause(results)
     rows = results.table1
@@ -269,11 +270,19 @@ def targets(results: EvalResults) -> list[tuple[str, str, bool | None, str]]:
         if ratio is None:
             out.append((name, "not measured", None, cause_model or "no SimDiff"))
             continue
-        ok = ratio >= claim
         t = results.timing
+        per = t["per_sample_s"][sampler]
+        if per["simdiff"] < per["backbone"]:
+            # SimDiff is the backbone's network plus adapters: measured faster than the backbone, the machine was
+            # busier while the backbone was timed, and no ratio of this run is evidence either way.
+            out.append((name, f"{ratio:.1f}x", None,
+                        f"timing disturbed: SimDiff (the backbone plus adapters) measured {per['simdiff']:.1f} s "
+                        f"against the backbone's {per['backbone']:.1f} s "
+                        f"({per['simdiff'] / per['backbone']:.2f}x); rerun the timing on a quiet machine"))
+            continue
+        ok = ratio >= claim
         refused = (f"; {t['projections_refused']} of the timed projections were refused by the simulator "
                    "(malformed x0), which makes PhysDiff look cheaper" if t.get("projections_refused") else "")
-        per = t["per_sample_s"][sampler]
         cause = "" if ok else (f"PhysDiff adds 4 {t['projection_mode']} physics projections "
                                f"({t['projection_s_per_sample']:.1f} s) to the backbone's {per['backbone']:.1f} s, "
                                f"while SimDiff takes {per['simdiff']:.1f} s "
@@ -363,7 +372,7 @@ def write_report(results: EvalResults, out_dir: str | Path, command: str = "simd
              f"; meta: `{json.dumps(model['meta'])[:300]}`.", ""]
     lines += ["## Targets", "", "| target | measured | verdict | gap and cause |", "|---|---|---|---|"]
     for name, measured, ok, cause in targets(results):
-        verdict = "not measured" if ok is None else ("**met**" if ok else "**missed**")
+        verdict = "no verdict" if ok is None else ("**met**" if ok else "**missed**")
         lines.append("| " + " | ".join(c.replace("|", "\\|") for c in (name, measured, verdict, cause)) + " |")
     lines += ["", "## Table 1 analogue", "",
               f"SimDiff at the checkpoint's default alpha, g = -9.81, no wind; PhysDiff = the backbone with the "

@@ -2,6 +2,7 @@
 tables and plots, finite numbers; the generator's pairing and ordering; the CLI's refusals."""
 from __future__ import annotations
 
+import copy
 import dataclasses
 import json
 import math
@@ -110,6 +111,22 @@ def test_results_json_round_trips_to_the_same_page(report, tmp_path):
     assert again.config == results.config
     page = write_report(again, tmp_path, command="simdiff-eval --quick (test)").read_text()
     assert page == path.read_text()
+
+
+def test_a_timing_where_simdiff_beats_its_own_backbone_proves_no_speed_target(report):
+    """SimDiff runs the backbone's network plus adapters: timed faster than the backbone, the machine was busier
+    while the backbone ran, and neither a met nor a missed verdict may come of it."""
+    from simdiff.evaluation.report import targets
+
+    results, _ = report
+    disturbed = copy.deepcopy(results)
+    per = disturbed.timing["per_sample_s"]
+    per["ddpm1000"]["backbone"] = per["ddpm1000"]["simdiff"] * 1.3
+    per["ddim50"]["simdiff"] = per["ddim50"]["backbone"] * 1.2
+    verdicts = {name: (ok, cause) for name, _, ok, cause in targets(disturbed)}
+    ok, cause = verdicts["PhysDiff / SimDiff sampling time >= 2 at ddpm1000"]
+    assert ok is None and cause.startswith("timing disturbed") and "0.77x" in cause
+    assert verdicts["PhysDiff / SimDiff sampling time >= 10 at ddim50"][0] is not None  # its own timing is sound
 
 
 def test_generator_pairs_noise_and_keeps_input_order(tiny_model):
