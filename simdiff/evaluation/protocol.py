@@ -62,7 +62,7 @@ TIMING_PROMPT = "a person jumps forward."
 
 @dataclasses.dataclass(frozen=True)
 class EvalConfig:
-    """Sizes of one evaluation run; :meth:`full` took 62 min on 2 AVX2 cores with two workers (docs/evaluation.md),
+    """Sizes of one evaluation run; :meth:`full` took 59 min on 2 AVX2 cores with two workers (docs/evaluation.md),
     :meth:`quick` is the CI smoke size."""
 
     samples: int = 64  # text-motion samples per replication for ddim50 rows (a multiple of 32)
