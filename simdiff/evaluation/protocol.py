@@ -558,6 +558,18 @@ class RowSpec:
         return f"{self.method} {self.sampler or ''} alpha={self.alpha}"
 
 
+@dataclasses.dataclass
+class _Sampled:
+    """A row whose samples are all in: what its :class:`Row` needs, and the motions its tracked rate projects."""
+
+    text: list[dict[str, float]]  # text metrics per replication
+    physics: dict[str, float]
+    tried: list[np.ndarray]
+    wall_s: float
+    projections: int
+    refused: int
+
+
 class _Run:
     def __init__(self, loaded: Any, data: Path, config: EvalConfig, evaluator: Any,
                  progress: Callable[[str], Any] | None, parts: "_Parts | None" = None, workers: Any = None) -> None:
@@ -585,7 +597,8 @@ class _Run:
         :class:`~simdiff.evaluation.schedule.Schedule`, so no worker waits for one row to end before the next
         starts (the same results as one row at a time: each job is a pure function of its inputs). A PhysDiff
         row goes on from the chains of the backbone row with the same draws. Each row is kept in the parts
-        folder as it completes; rows found there are not measured again."""
+        folder twice: once sampled (its metrics, and the motions its tracked rate needs) and once done; on
+        resume a done row is taken as it is and a sampled one only runs its tracked-rate projections."""
         rows: list[Row | None] = [self.parts.get(s.part) if self.parts is not None else None for s in specs]
         for s, row in zip(specs, rows):
             if row is not None:
@@ -599,8 +612,13 @@ class _Run:
         chunk_results: dict[int, list[ChunkResult]] = {i: [] for i in todo}
         sets: list[list[Chunk]] = []
         owners: list[tuple[int, int, list[np.ndarray]]] = []  # per set: row, replication, positions per chunk
+        earlier: dict[int, _Sampled] = {}
         for i in todo:
             s = specs[i]
+            if self.parts is not None and (done := self.parts.get(s.part + " sampled")) is not None:
+                self.progress(f"table: {s.label}: sampled earlier, kept")
+                earlier[i] = done
+                continue
             for r in range(s.reps):
                 draws = self.draws[r][: s.n]
                 if s.method == "ground truth":
@@ -613,27 +631,40 @@ class _Run:
                 owners.append((i, r, where))
         sets_left = {i: sum(o[0] == i for o in owners) for i in todo}
 
-        def finish(i: int, joints: list[list[np.ndarray]], per_rep: list[dict[str, float]],
-                   verdicts: list[bool | None]) -> None:
+        def finish(i: int, m: _Sampled, verdicts: list[bool | None]) -> None:
             s = specs[i]
             notes = [] if s.n >= tm.R_PRECISION_BATCH else [f"text metrics need {tm.R_PRECISION_BATCH} samples, "
                                                             f"got {s.n}"]
             if s.physdiff:
-                results = chunk_results[i]
-                notes.append(f"{sum(r.refused for r in results)} of {sum(r.projections for r in results)} "
-                             "projections refused by the simulator (the model's x0 kept there)")
+                notes.append(f"{m.refused} of {m.projections} projections refused by the simulator (the model's "
+                             "x0 kept there)")
             rate = sum(v is True for v in verdicts) / len(verdicts) if verdicts else None
-            row = Row(s.method, s.sampler, s.alpha, s.n, s.reps, _summaries(per_rep),
-                      pooled_physics([j for rep in joints for j in rep]), rate, len(verdicts),
-                      sum(v is None for v in verdicts), round(sum(r.wall_s for r in chunk_results[i]), 2),
-                      "; ".join(notes))
+            row = Row(s.method, s.sampler, s.alpha, s.n, s.reps, _summaries(m.text), m.physics, rate,
+                      len(verdicts), sum(v is None for v in verdicts), m.wall_s, "; ".join(notes))
             rows[i] = row
             if self.parts is not None:
                 self.parts.put(s.part, row)
             self.progress(f"table: {s.label}: done")
 
+        def track(i: int, m: _Sampled) -> None:
+            """Row ``i``'s tracked-rate projections into the schedule (the row is done when they are)."""
+            verdicts: list[Any] = [None] * len(m.tried)
+            left = [len(m.tried)]
+
+            def verdict(k: int, v: bool | None) -> None:
+                verdicts[k] = v
+                left[0] -= 1
+                if left[0] == 0:
+                    finish(i, m, verdicts)
+
+            for k, j in enumerate(m.tried):
+                schedule.add(("track", (j, cfg.projection_mode, 0)), (TRACK_PRIORITY, float(len(j))),
+                             functools.partial(verdict, k))
+            if not m.tried:
+                finish(i, m, [])
+
         def sampled(i: int) -> None:
-            """Row ``i`` has all its samples: text metrics here, its tracked-rate projections into the schedule."""
+            """Row ``i`` has all its samples: its metrics here, kept, then its tracked rate."""
             s = specs[i]
             per_rep, joints = [], []
             for r in range(s.reps):
@@ -643,22 +674,15 @@ class _Run:
                     per_rep.append(text_metrics(self.ev, draws, feats[i][r], np.random.default_rng([cfg.seed, r, 7]),
                                                 real))
                 joints.append(joints_of(feats[i][r]))
+            results = chunk_results[i]
+            m = _Sampled(per_rep, pooled_physics([j for rep in joints for j in rep]),
+                         joints[0][: cfg.tracked_samples] if s.track else [],
+                         round(sum(r.wall_s for r in results), 2), sum(r.projections for r in results),
+                         sum(r.refused for r in results))
+            if self.parts is not None:
+                self.parts.put(s.part + " sampled", m)
             self.progress(f"table: {s.label}: sampled")
-            tried = joints[0][: cfg.tracked_samples] if s.track else []
-            verdicts: list[Any] = [None] * len(tried)
-            left = [len(tried)]
-
-            def verdict(k: int, v: bool | None) -> None:
-                verdicts[k] = v
-                left[0] -= 1
-                if left[0] == 0:
-                    finish(i, joints, per_rep, verdicts)
-
-            for k, j in enumerate(tried):
-                schedule.add(("track", (j, cfg.projection_mode, 0)), (TRACK_PRIORITY, float(len(j))),
-                             functools.partial(verdict, k))
-            if not tried:
-                finish(i, joints, per_rep, [])
+            track(i, m)
 
         def set_done(x: int, results: list[ChunkResult]) -> None:
             i, r, where = owners[x]
@@ -670,7 +694,9 @@ class _Run:
 
         self.progress(f"table: {len(todo)} rows, {sum(map(len, sets))} chunks, in {gen.slots} process(es)")
         for i in todo:
-            if sets_left[i] == 0:  # ground truth: nothing to sample
+            if i in earlier:
+                track(i, earlier[i])
+            elif sets_left[i] == 0:  # ground truth: nothing to sample
                 sampled(i)
         gen.sample_sets(sets, schedule=schedule, on_set=set_done)
         schedule.run()

@@ -224,6 +224,7 @@ def test_an_interrupted_run_resumes_from_its_parts(tiny_model, tiny_library, tmp
     for name in ("section_table2.pkl", "section_response.pkl", "section_timing.pkl"):
         (parts / name).unlink()
     (parts / "row_simdiff_ddim50_0.5_32x1_untracked.pkl").unlink()
+    (parts / "row_simdiff_ddim50_0.5_32x1_untracked_sampled.pkl").unlink()
     messages: list[str] = []
     again = run_evaluation(tiny_model, tiny_library, config, progress=messages.append, parts=parts, resume=True)
     measured = [m for m in messages if m.startswith("table:") and m.endswith(": done")]
@@ -232,3 +233,21 @@ def test_an_interrupted_run_resumes_from_its_parts(tiny_model, tiny_library, tmp
     assert [r.physics for r in again.table2] == [r.physics for r in first.table2]  # same noise, same motions
     with pytest.raises(ConfigError, match="another evaluation"):
         run_evaluation(tiny_model, tiny_library, dataclasses.replace(config, seed=1), parts=parts, resume=True)
+
+
+def test_a_row_sampled_before_an_interruption_runs_only_its_tracked_rate_on_resume(tiny_model, tiny_library,
+                                                                                  tmp_path):
+    config = EvalConfig.quick(physdiff_samples=1, tracked_samples=1, alphas=(0.5,), response_seeds=2, chunk=32,
+                              first_sample=False)
+    parts = tmp_path / ".partial"
+    first = run_evaluation(tiny_model, tiny_library, config, parts=parts)
+    done, = parts.glob("row_simdiff_ddim50_*_32x1.pkl")  # Table 1's SimDiff row (tracked)
+    for name in ("section_table1.pkl", "section_table2.pkl", "section_response.pkl", "section_timing.pkl"):
+        (parts / name).unlink()
+    done.unlink()  # as if stopped while its tracked-rate projection ran: its samples are kept
+    messages: list[str] = []
+    again = run_evaluation(tiny_model, tiny_library, config, progress=messages.append, parts=parts, resume=True)
+    label = f"table: simdiff ddim50 alpha={first.table1[-1].alpha}"
+    assert f"{label}: sampled earlier, kept" in messages and f"{label}: done" in messages
+    assert f"{label}: sampled" not in messages and first.table1[-1].tracked_n == 1
+    assert again.to_dict()["table1"] == first.to_dict()["table1"]
