@@ -26,7 +26,7 @@
 #                  input-check refusals per alpha (1 min per alpha at 3 seeds)
 #   7. bundle      examples/recipes/bundle_model.py: default alpha chosen from 5 and 6,  < 1 min
 #                  model card (configuration, data sizes, steps, wall times, loss curves) into DEST
-# Then `simdiff-eval --out docs/eval/full --model simdiff-small` writes the full-size test-split report (62 min on 2 cores with two workers; docs/evaluation.md).
+# Then `simdiff-eval --out docs/eval/full --model simdiff-small` writes the full-size test-split report (59 min on 2 cores with two workers; docs/evaluation.md).
 set -euo pipefail
 cd "$(dirname "$0")/../.."
 

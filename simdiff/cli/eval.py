@@ -2,7 +2,7 @@
 
 Examples:
   simdiff-eval --quick                                   # CI sizes, the bundled default model, docs/eval/quick
-  simdiff-eval --out docs/eval/full                      # full sizes (62 min on 2 AVX2 cores, 2 workers)
+  simdiff-eval --out docs/eval/full                      # full sizes (59 min on 2 AVX2 cores, 2 workers)
   simdiff-eval --model runs/adapters/model.pt --samples 96 --replications 3 --out /tmp/eval
   simdiff-eval --model simdiff-small --data /path/to/HumanML3D --out eval_hml3d
   simdiff-eval --from-results docs/eval/quick/results.json --out docs/eval/quick   # re-render only
