@@ -812,6 +812,9 @@ class _Run:
         runs: dict[str, list[float]] = {}
         projections: list[float] = []
         skipped = self.gen.skipped_projections
+        # The text encoder loads on first use, and with workers this process has not used it yet: load it now, or
+        # the first method timed pays for it (with one repeat, --quick, that decided the ddim50 ratio).
+        self.loaded.text_encoder.encode([TIMING_PROMPT])
         methods: list[tuple[str, str, float | None, bool]] = [("backbone", "ddim50", 0.0, False),
                                                               ("physdiff", "ddim50", 0.0, True),
                                                               ("backbone", f"ddpm:{k}", 0.0, False)]
