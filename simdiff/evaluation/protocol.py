@@ -476,14 +476,17 @@ def tracked_rate(joints: Sequence[np.ndarray], mode: str, seed: int = 0,
                  workers: Any = None) -> tuple[float | None, int, int]:
     """(share tracked under Earth, motions tried, motions the simulator refused as malformed); the projections
     run in ``workers`` (a :class:`simdiff.evaluation.parallel.Workers`) when given."""
-    if not joints:
-        return None, 0, 0
     if workers is not None:
         futures = [workers.submit(("track", (np.asarray(j), mode, seed))) for j in joints]
-        verdicts = [f.result() for f in futures]
-    else:
-        verdicts = [track_one(j, mode, seed) for j in joints]
-    return sum(v is True for v in verdicts) / len(joints), len(joints), sum(v is None for v in verdicts)
+        return rate_of([f.result() for f in futures])
+    return rate_of([track_one(j, mode, seed) for j in joints])
+
+
+def rate_of(verdicts: Sequence[bool | None]) -> tuple[float | None, int, int]:
+    """:func:`track_one` verdicts -> (share tracked, motions tried, motions refused); (None, 0, 0) for none."""
+    if not verdicts:
+        return None, 0, 0
+    return sum(v is True for v in verdicts) / len(verdicts), len(verdicts), sum(v is None for v in verdicts)
 
 
 def pooled_physics(joints: Sequence[np.ndarray]) -> dict[str, float]:
@@ -638,9 +641,8 @@ class _Run:
             if s.physdiff:
                 notes.append(f"{m.refused} of {m.projections} projections refused by the simulator (the model's "
                              "x0 kept there)")
-            rate = sum(v is True for v in verdicts) / len(verdicts) if verdicts else None
-            row = Row(s.method, s.sampler, s.alpha, s.n, s.reps, _summaries(m.text), m.physics, rate,
-                      len(verdicts), sum(v is None for v in verdicts), m.wall_s, "; ".join(notes))
+            row = Row(s.method, s.sampler, s.alpha, s.n, s.reps, _summaries(m.text), m.physics, *rate_of(verdicts),
+                      m.wall_s, "; ".join(notes))
             rows[i] = row
             if self.parts is not None:
                 self.parts.put(s.part, row)
