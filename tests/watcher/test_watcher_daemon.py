@@ -240,7 +240,8 @@ def test_several_workers_run_jobs_at_once(run_daemon, monkeypatch):
 
     wait_for(sampling_at_once, 20, "three jobs sampling at the same time", every=0.02)
     wait_for(lambda: all(done(d.root, f"w{i}") for i in range(6)), 30, "six jobs")
-    assert len(list((d.root / "processing").iterdir())) == 0
+    # a result is published before its claim is dropped (claims.commit): wait for the claims, as above
+    wait_for(lambda: listing(d.root / "processing") == [], 5, "the claims to be removed after the commits")
 
 
 def _dead_token(host: str):
