@@ -748,6 +748,9 @@ class _Run:
     def response(self) -> dict[str, Any]:
         if self.simdiff_alpha is None:
             return {"skipped": "the model has no adapters: gravity and wind are not inputs"}
+        if self.loaded.checkpoint.model.adapter_config.sim_encoder != "continuous":
+            return {"skipped": "a categorical (binary setting) model: its one class is 'tracked under Earth', "
+                               "gravity and wind are not inputs"}
         batches = self._response_batches()
 
         def batch(prompt: str, gravity: float, wind: Sequence[float]) -> list[np.ndarray]:

@@ -251,3 +251,23 @@ def test_a_row_sampled_before_an_interruption_runs_only_its_tracked_rate_on_resu
     assert f"{label}: sampled earlier, kept" in messages and f"{label}: done" in messages
     assert f"{label}: sampled" not in messages and first.table1[-1].tracked_n == 1
     assert again.to_dict()["table1"] == first.to_dict()["table1"]
+
+
+def test_a_categorical_model_gets_no_environment_response(tiny_library, tmp_path):
+    """The binary setting's one class means "tracked under Earth": gravity and wind reach no input, so the
+    response section says so instead of plotting samples that cannot differ."""
+    import torch
+
+    from simdiff.evaluation.protocol import _Run
+    from simdiff.generation import load_model
+    from simdiff.model import AdapterConfig, BackboneConfig, SimDiffModel, save_checkpoint
+
+    cfg = BackboneConfig(latent_dim=32, ff_size=64, num_layers=1, num_heads=2, text_encoder="all-minilm-l6-v2",
+                         text_dim=384, pos_embed_max_len=1001)
+    torch.manual_seed(0)
+    model = SimDiffModel(cfg, AdapterConfig(sim_encoder="categorical", num_classes=1, default_alpha=1.0)).eval()
+    stats = (np.load(tiny_library / "Mean.npy"), np.load(tiny_library / "Std.npy"))
+    loaded = load_model(save_checkpoint(tmp_path / "binary" / "model.pt", model, stats=stats))
+    run = _Run(loaded, tiny_library, EvalConfig.quick(response_seeds=1), None, None)
+    assert run.response() == {"skipped": "a categorical (binary setting) model: its one class is 'tracked under "
+                                         "Earth', gravity and wind are not inputs"}
