@@ -146,6 +146,19 @@ def _check_physics(gravity: Any, wind: Any) -> tuple[float, tuple[float, float]]
     return float(gravity), (w[0], w[1])
 
 
+def _check_earth_only(name: str, gravity: float, wind: tuple[float, float]) -> None:
+    """A categorical (binary setting) model knows one environment, Earth in still air: asking it for another
+    would silently return an Earth motion, so that is refused."""
+    from simdiff.physics.environment import EARTH_GRAVITY
+
+    if gravity != EARTH_GRAVITY or wind != (0.0, 0.0):
+        raise InvalidEnvironmentError(
+            f"gravity/wind: {name} is a binary-setting model (trained on motions tracked under Earth gravity in "
+            f"still air; gravity and wind are not its inputs), so it only makes gravity {EARTH_GRAVITY} with wind "
+            f"(0, 0); got gravity {gravity} and wind {list(wind)}; use a continuous model such as simdiff-small "
+            f"for other environments")
+
+
 def _check_count(value: Any, field: str, minimum: int) -> int:
     if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or value < minimum:
         raise ConfigError(f"{field}: expected an integer >= {minimum}, got {value!r}")
@@ -196,6 +209,7 @@ def generate(prompt: str, gravity: float = -9.81, wind: Sequence[float] = (0.0, 
         if net.adapter_config.sim_encoder == "continuous":
             phi = torch.tensor([[g, w[0], w[1]]], dtype=torch.float32).repeat(num_samples, 1)
         else:  # the paper's binary setting: one class, "tracked in the simulator"; gravity and wind are not inputs
+            _check_earth_only(loaded.name, g, w)
             phi = torch.zeros(num_samples, dtype=torch.long)
     denoiser = CFGDenoiser(net, text, phi=phi, alpha=alpha_used, guidance=guidance)
     generator = torch.Generator().manual_seed(seed)

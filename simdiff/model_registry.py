@@ -4,6 +4,7 @@ request naming an unknown model when it accepts it, long before any model loads.
 """
 from __future__ import annotations
 
+import json
 import os
 from pathlib import Path
 from typing import Mapping
@@ -47,3 +48,14 @@ def find_model(name: str, models_dir: str | os.PathLike | None = None) -> Path:
         where = "the bundled models" + (f" and {models_dir}" if models_dir is not None else "")
         raise ConfigError(f"request.model: {unknown_model_message(name, offered)} ({where})")
     return offered[name]
+
+
+def earth_only(checkpoint: str | os.PathLike) -> bool:
+    """Whether the model at ``checkpoint`` is a binary-setting one (categorical Sim Encoder: its one class is
+    "tracked under Earth gravity in still air", so gravity and wind are not its inputs). Read from the config
+    JSON beside the file, without torch; False when that file is missing or unreadable (loading will say why)."""
+    try:
+        side = json.loads((Path(checkpoint).parent / (Path(checkpoint).stem + ".json")).read_text(encoding="utf-8"))
+        return (side["config"].get("adapters") or {}).get("sim_encoder") == "categorical"
+    except (OSError, ValueError, KeyError, TypeError, AttributeError):
+        return False

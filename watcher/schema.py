@@ -16,7 +16,7 @@ from typing import Any, Mapping
 import jsonschema
 
 from simdiff.errors import ConfigError
-from simdiff.model_registry import unknown_model_message
+from simdiff.model_registry import DEFAULT_MODEL, earth_only, unknown_model_message
 from simdiff.pipeline import Request
 from simdiff.skeleton import FPS
 
@@ -134,7 +134,21 @@ def validate(obj: Any, models: Mapping[str, Any] | None = None) -> list[dict[str
     model = obj.get("model")
     if models is not None and isinstance(model, str) and NAME_RE.match(model) and model not in models:
         errors.append({"path": "$.model", "message": unknown_model_message(model, models)})
+    elif models is not None and isinstance(model, str) and model in models and earth_only(models[model]):
+        errors += [e for e in _earth_only_errors(obj, model) if all(e["path"] != f["path"] for f in errors)]
     return sorted(errors, key=lambda e: e["path"])
+
+
+def _earth_only_errors(obj: dict[str, Any], model: str) -> list[dict[str, str]]:
+    """A binary-setting model makes Earth motion only: a request asking it for other gravity or wind is refused
+    when accepted (it would otherwise come back as an Earth motion, or fail when its job runs)."""
+    d, errors = defaults(), []
+    for key in ("gravity", "wind"):
+        if key in obj and obj[key] != d[key]:
+            errors.append({"path": f"$.{key}", "message": f"model {model!r} is a binary-setting model (trained on "
+                           f"motions tracked under Earth gravity in still air): it only makes {key} {d[key]}, got "
+                           f"{obj[key]!r}; use a continuous model such as {DEFAULT_MODEL!r} for other environments"})
+    return errors
 
 
 def build_request(obj: dict[str, Any], job_id: str, models: Mapping[str, Any] | None = None) -> Request:

@@ -32,14 +32,15 @@ from tqdm import tqdm
 
 from simdiff.data import folder
 from simdiff.errors import ConfigError, DatasetError, InvalidMotionError
+from simdiff.physics.environment import EARTH_GRAVITY, GRAVITY_RANGE as _GRAVITY, WIND_RANGE as _WIND
 from simdiff.skeleton import FPS
 
 log = logging.getLogger(__name__)
 
 SETTINGS = ("binary", "diverse")
-EARTH = -9.81
-GRAVITY_RANGE = (-20.0, -1.0)
-WIND_RANGE = (-10.0, 10.0)
+EARTH = EARTH_GRAVITY  # the binary setting's one environment
+GRAVITY_RANGE = _GRAVITY[0]  # the paper's sampling ranges: the environment's documented ones
+WIND_RANGE = _WIND[0]
 GRAVITY_BINS = (-20.0, -15.0, -10.0, -5.0, -1.0)
 WIND_BINS = (-10.0, -5.0, 0.0, 5.0, 10.0)
 LOW_KEEP_RATE = 0.5  # bins keeping fewer rollouts than this are flagged in the summary

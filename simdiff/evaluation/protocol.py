@@ -43,10 +43,11 @@ from simdiff.evaluation import environment_response as er
 from simdiff.evaluation import text_motion as tm
 from simdiff.evaluation.physics_metrics import physics_metrics
 from simdiff.evaluation.schedule import Schedule
+from simdiff.physics.environment import EARTH_GRAVITY
 
 log = logging.getLogger(__name__)
 
-EARTH = -9.81
+EARTH = EARTH_GRAVITY
 #: Table 2's adapter scales (the paper's ablation).
 SWEEP_ALPHAS: tuple[float, ...] = (0.01, 0.05, 0.1, 0.2, 0.3, 0.4, 0.5, 0.6, 0.7, 0.8, 0.9, 1.0)
 #: Gravities of the apex plot: Moon, Mars, Earth, and two stronger ones (m/s^2).

@@ -57,6 +57,22 @@ def test_same_seed_same_noise_whatever_the_physics(tiny):
     assert not np.allclose(run(tiny, seed=4, alpha=0.0)[0].features, earth.features)
 
 
+def test_a_binary_setting_model_makes_earth_motion_and_refuses_any_other_environment(tmp_path):
+    """The categorical encoder's one class is "tracked under Earth in still air": gravity and wind reach no
+    input, so a Moon request must fail loudly instead of coming back as an Earth motion."""
+    rng = np.random.default_rng(0)
+    stats = (rng.normal(size=263).astype(np.float32) * 0.1, np.full(263, 0.05, np.float32))
+    model = randomize_adapters(tiny_model(sim_encoder="categorical", num_classes=1, default_alpha=1.0), scale=0.5)
+    binary = load_model(save_checkpoint(tmp_path / "binary" / "model.pt", model, stats=stats))
+    earth = generate("a person jumps forward", sampler="ddim:4", model=binary, seed=1)[0]
+    backbone = generate("a person jumps forward", sampler="ddim:4", model=binary, seed=1, alpha=0.0)[0]
+    assert earth.gravity == -9.81 and earth.alpha == 1.0
+    assert not np.allclose(earth.features, backbone.features)  # the adapters act
+    for kw in ({"gravity": -1.62}, {"wind": (3.0, 0.0)}):
+        with pytest.raises(InvalidEnvironmentError, match="binary-setting model .* got gravity"):
+            generate("a person jumps forward", sampler="ddim:4", model=binary, **kw)
+
+
 @pytest.mark.parametrize("seconds, frames", [(0.1, 2), (1.0, 20), (2.53, 51), (9.8, 196)])
 def test_seconds_give_exactly_round_s_times_20_frames(seconds, frames):
     assert seconds_to_frames(seconds) == frames

@@ -188,3 +188,23 @@ def test_checking_the_model_stays_torch_free(tmp_path):
     assert proc.returncode == 0, proc.stdout + proc.stderr
     [error] = json.loads(proc.stdout)
     assert error["path"] == "$.model" and "user-model" in error["message"] and "simdiff-small" in error["message"]
+
+
+def test_a_binary_setting_model_accepts_earth_requests_and_refuses_other_environments_at_the_door():
+    """simdiff-small-binary knows one environment; a Moon or windy request for it is refused when accepted
+    (read from its model.json, torch-free), with every other error at once."""
+    from simdiff.model_registry import earth_only, offered_models
+
+    offered = offered_models()
+    assert earth_only(offered["simdiff-small-binary"]) and not earth_only(offered["simdiff-small"])
+    ok = parse_request(b'{"prompt": "walk", "model": "simdiff-small-binary", "gravity": -9.81, "wind": [0, 0]}',
+                       "x", models=offered)
+    assert ok.model == "simdiff-small-binary" and ok.gravity == -9.81
+    assert parse_request(b'{"prompt": "walk", "gravity": -1.62}', "x", models=offered).gravity == -1.62
+    with pytest.raises(RequestError) as info:
+        parse_request(b'{"prompt": "walk", "model": "simdiff-small-binary", "gravity": -1.62, "wind": [3, 0], '
+                      b'"seed": -1}', "x", models=offered)
+    errors = info.value.errors
+    assert [e["path"] for e in errors] == ["$.gravity", "$.seed", "$.wind"]
+    assert "binary-setting model" in errors[0]["message"] and "got -1.62" in errors[0]["message"]
+    assert "'simdiff-small'" in errors[2]["message"]
