@@ -60,11 +60,12 @@ def test_recipe_runs_every_stage_through_the_projects_commands():
     for stage, command in (("library", "simdiff.cli.dataset library"), ("backbone", "simdiff.cli.train"),
                            ("augment", "simdiff.cli.dataset augment"), ("adapters", "--mode adapters"),
                            ("alpha", "simdiff.cli.eval"), ("response", "probe_alpha.py"),
-                           ("bundle", "bundle_model.py")):
+                           ("bundle", "bundle_model.py"), ("binary_augment", "--setting binary"),
+                           ("binary_adapters", "--sim-encoder categorical"), ("binary_bundle", "--binary-backbone")):
         assert f"stage {stage} " in script and command in script
     train_calls = [line for line in script.splitlines() if "-m simdiff.cli.train" in line]
-    assert len(train_calls) == 2 and all("--resume" in line for line in train_calls)
-    assert script.count('--checkpoint-minutes "$CHECKPOINT_MINUTES"') == 2
+    assert len(train_calls) == 3 and all("--resume" in call.split("\nstage ")[0] for call in script.split("-m simdiff.cli.train")[1:])
+    assert script.count('--checkpoint-minutes "$CHECKPOINT_MINUTES"') == 3
 
 
 @pytest.mark.slow  # ~40 generate calls: 20-60 s on 2 cores
@@ -103,3 +104,19 @@ def test_penetration_breakdown_reports_per_joint_shares_that_add_up(tmp_path, ca
     assert recipe.main(["simdiff-small", "--data", str(data), "--alphas", "one"]) == 2
     assert recipe.main(["simdiff-small", "--data", str(tmp_path / "missing")]) == 2
     assert "penetration_breakdown:" in capsys.readouterr().err
+
+
+def test_bundle_binary_writes_an_adapter_only_model_on_the_named_backbone(tmp_path):
+    from simdiff.generation import load_model
+    from simdiff.model import save_checkpoint
+    from tests.model.conftest import randomize_adapters, tiny_model
+
+    stats = (np.zeros(263, np.float32), np.ones(263, np.float32))
+    backbone = save_checkpoint(tmp_path / "default" / "model.pt", tiny_model(), stats=stats)
+    trained = randomize_adapters(tiny_model(sim_encoder="categorical", num_classes=1, default_alpha=1.0))
+    save_checkpoint(tmp_path / "run" / "binary_adapters" / "model.pt", trained, stats=stats, meta={"steps": 3})
+    path = _bundle_module().bundle_binary(tmp_path / "run", tmp_path / "default-binary", backbone)
+    loaded = load_model(path)
+    assert loaded.checkpoint.kind == "adapters" and loaded.checkpoint.config.adapters.sim_encoder == "categorical"
+    assert json.loads((path.parent / "model.json").read_text())["backbone"]["path"] == "../default/model.pt"
+    assert "steps, final loss | 3," in (path.parent / "MODEL_CARD.md").read_text()

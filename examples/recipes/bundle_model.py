@@ -144,12 +144,47 @@ def bundle(run: Path, dest: Path) -> Path:
     return path
 
 
+def bundle_binary(run: Path, dest: Path, backbone: Path) -> Path:
+    """The binary-setting variant (``RUN/binary_adapters``): an adapter-only file on ``backbone`` (the bundled
+    default's ``model.pt``, named by path and SHA-256, so the package holds the backbone once), its loss curve,
+    and a card stub with the figures the stages recorded. Its default alpha is the training default, 1: the
+    adapters are trained at alpha 1 and gravity and wind are not inputs, so no response rule applies."""
+    from simdiff.model import load_checkpoint, save_checkpoint
+
+    trained = load_checkpoint(run / "binary_adapters" / "model.pt")
+    augment = _json(run / "binary" / "augment.json")
+    dest.mkdir(parents=True, exist_ok=True)
+    path = save_checkpoint(dest / "model.pt", trained.model, kind="adapters", schedule=trained.config.schedule,
+                           stats=(trained.mean, trained.std), backbone_path=backbone, meta=trained.meta)
+    for ext in ("csv", "png"):
+        if (run / "binary_adapters" / f"loss.{ext}").is_file():
+            shutil.copyfile(run / "binary_adapters" / f"loss.{ext}", dest / f"loss.{ext}")
+    if not (dest / "MODEL_CARD.md").is_file():  # a written card is kept: it holds measurements
+        walls = stage_minutes(run / "stages.log")
+        (dest / "MODEL_CARD.md").write_text("\n".join([
+            f"# {dest.name}", "",
+            "The binary-setting SimDiff variant: a categorical Sim Encoder (one class, 'tracked under Earth in still "
+            f"air') and Motion Adapters on the frozen backbone of `{backbone}`.", "",
+            f"| data | `simdiff-dataset augment --setting binary`: {augment.get('units')} rollouts, "
+            f"{augment.get('kept')} kept |",
+            f"| steps, final loss | {trained.meta.get('steps')}, {trained.meta.get('final_loss')} |",
+            f"| wall time (min) | {', '.join(f'{k} {v:.0f}' for k, v in walls.items()) or 'not recorded'} |", "",
+            "![adapter loss](loss.png)", "",
+            f"Measure it with `simdiff-eval --model {dest} --quick --split val`.", ""]))
+    return path
+
+
 def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("--run", type=Path, required=True, help="the recipe's run folder")
     p.add_argument("--dest", type=Path, required=True, help="model folder to write (e.g. simdiff/assets/models/X)")
+    p.add_argument("--binary-backbone", type=Path, default=None,
+                   help="bundle RUN/binary_adapters instead, as an adapter-only file on this backbone checkpoint")
     args = p.parse_args(argv)
-    print("bundled:", bundle(args.run, args.dest))
+    if args.binary_backbone is not None:
+        print("bundled:", bundle_binary(args.run, args.dest, args.binary_backbone))
+    else:
+        print("bundled:", bundle(args.run, args.dest))
     return 0
 
 

@@ -26,6 +26,9 @@
 #                  input-check refusals per alpha (1 min per alpha at 3 seeds)
 #   7. bundle      examples/recipes/bundle_model.py: default alpha chosen from 5 and 6,  < 1 min
 #                  model card (configuration, data sizes, steps, wall times, loss curves) into DEST
+#   8-10. binary   the binary-setting variant: Earth-only rollouts (BINARY_PER_FAMILY      ~18 + 22 min
+#                  per family, fast mode: 251 rollouts in 18 min), categorical adapters (22 min cap), bundled into
+#                  DEST-binary as an adapter-only file naming DEST/model.pt
 # Then `simdiff-eval --out docs/eval/full --model simdiff-small` writes the full-size test-split report (59 min on 2 cores with two workers; docs/evaluation.md).
 set -euo pipefail
 cd "$(dirname "$0")/../.."
@@ -55,6 +58,8 @@ AUG_SPLITS=${AUG_SPLITS:-train,val}
 ADAPTER_STEPS=${ADAPTER_STEPS:-6000}
 PROBE_SEEDS=${PROBE_SEEDS:-3}        # samples per setting in the per-alpha environment-response probe
 ADAPTER_MAX_MINUTES=${ADAPTER_MAX_MINUTES:-120}
+BINARY_PER_FAMILY=${BINARY_PER_FAMILY:-16}  # Earth rollouts per family for the binary variant (<= 6 s each)
+BINARY_MAX_MINUTES=${BINARY_MAX_MINUTES:-22}
 export OMP_WAIT_POLICY=${OMP_WAIT_POLICY:-PASSIVE}  # spin-waiting is 5-20x slower under contention
 
 mkdir -p "$RUN"
@@ -102,4 +107,18 @@ stage response "$PY" examples/recipes/probe_alpha.py "$RUN/adapters/model.pt" \
 
 stage bundle "$PY" examples/recipes/bundle_model.py --run "$RUN" --dest "$DEST"
 
-echo "bundled into $DEST; next: simdiff-eval --model $DEST --out docs/eval/full"
+# The binary-setting variant (the paper's Table 1 model): Earth / still-air rollouts only, a categorical Sim
+# Encoder on the same frozen backbone, bundled as an adapter-only file beside the default (~4 MB).
+stage binary_augment "$PY" -m simdiff.cli.dataset augment "$RUN/library" --out "$RUN/binary" --setting binary \
+  --mode "$AUG_MODE" --dl2-space "$DL2_SPACE" --workers "$WORKERS" --split train \
+  --per-family "$BINARY_PER_FAMILY" --max-seconds 6
+
+stage binary_adapters "$PY" -m simdiff.cli.train --mode adapters --data "$RUN/binary" --out "$RUN/binary_adapters" \
+  --resume --init-from "$DEST/model.pt" --sim-encoder categorical --placement after --default-alpha 1.0 \
+  --batch-size 16 --pad-to batch --max-frames 120 --min-frames 24 --lr 2e-4 \
+  --steps "$ADAPTER_STEPS" --max-minutes "$BINARY_MAX_MINUTES" --checkpoint-minutes "$CHECKPOINT_MINUTES" \
+  --precision auto --threads "$THREADS" --meta '{"recipe": "examples/recipes/simdiff_small.sh", "stage": "binary_adapters"}'
+
+stage binary_bundle "$PY" examples/recipes/bundle_model.py --run "$RUN" --dest "$DEST-binary" --binary-backbone "$DEST/model.pt"
+
+echo "bundled into $DEST and $DEST-binary; next: simdiff-eval --model $DEST --out docs/eval/full"
