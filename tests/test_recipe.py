@@ -120,3 +120,6 @@ def test_bundle_binary_writes_an_adapter_only_model_on_the_named_backbone(tmp_pa
     assert loaded.checkpoint.kind == "adapters" and loaded.checkpoint.config.adapters.sim_encoder == "categorical"
     assert json.loads((path.parent / "model.json").read_text())["backbone"]["path"] == "../default/model.pt"
     assert "steps, final loss | 3," in (path.parent / "MODEL_CARD.md").read_text()
+
+    assert _bundle_module().main(["--run", str(tmp_path / "none"), "--dest", str(tmp_path / "x"),
+                                  "--binary-backbone", str(backbone)]) == 2  # a missing stage output: rc 2

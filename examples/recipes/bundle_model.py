@@ -181,10 +181,16 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--binary-backbone", type=Path, default=None,
                    help="bundle RUN/binary_adapters instead, as an adapter-only file on this backbone checkpoint")
     args = p.parse_args(argv)
-    if args.binary_backbone is not None:
-        print("bundled:", bundle_binary(args.run, args.dest, args.binary_backbone))
-    else:
-        print("bundled:", bundle(args.run, args.dest))
+    from simdiff.errors import SimDiffError
+
+    try:
+        if args.binary_backbone is not None:
+            print("bundled:", bundle_binary(args.run, args.dest, args.binary_backbone))
+        else:
+            print("bundled:", bundle(args.run, args.dest))
+    except SimDiffError as exc:  # a missing stage output or backbone: say which, no traceback
+        print(f"bundle_model: {exc}", file=sys.stderr)
+        return 2
     return 0
 
 
