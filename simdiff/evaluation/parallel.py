@@ -24,7 +24,8 @@ _GENERATOR: Any = None  # the worker's own Generator, built once by _start
 
 
 def _start(name: str, checkpoint: Any, text_encoder_path: str | None, tokenizer_path: str | None, guidance: float,
-           chunk: int, torch_threads: int, physics_threads: int) -> None:
+           chunk: int, torch_threads: int, physics_threads: int,
+           variants: dict[str, tuple[Any, ...]]) -> None:
     import torch  # already in: unpickling the checkpoint imported it (OMP settings come from the parent's env)
 
     from simdiff.evaluation.protocol import Generator
@@ -33,7 +34,8 @@ def _start(name: str, checkpoint: Any, text_encoder_path: str | None, tokenizer_
     global _GENERATOR
     torch.set_num_threads(torch_threads)
     _GENERATOR = Generator(LoadedModel(name, checkpoint, text_encoder_path, tokenizer_path), guidance, chunk,
-                           physics_threads=physics_threads)
+                           physics_threads=physics_threads,
+                           variants={key: LoadedModel(*args) for key, args in variants.items()})
 
 
 def _run(job: tuple[str, tuple[Any, ...]]) -> Any:
@@ -52,16 +54,20 @@ def default_processes(torch_threads: int = 1) -> int:
 
 class Workers:
     """``processes`` worker processes, each with a :class:`~simdiff.evaluation.protocol.Generator` over the same
-    loaded model (``torch_threads`` torch threads each; physics rollouts on twice a worker's share of the
-    cores) that runs the jobs :meth:`submit` hands it. A context manager; :meth:`close` stops them."""
+    loaded model (and ``variants``, other loaded models by name; ``torch_threads`` torch threads each; physics
+    rollouts on twice a worker's share of the cores) that runs the jobs :meth:`submit` hands it. A context
+    manager; :meth:`close` stops them."""
 
-    def __init__(self, loaded: Any, guidance: float, chunk: int, processes: int, torch_threads: int = 1) -> None:
+    def __init__(self, loaded: Any, guidance: float, chunk: int, processes: int, torch_threads: int = 1,
+                 variants: dict[str, Any] | None = None) -> None:
         self.processes = processes
         self.physics_threads = min(usable_cores(), -(-2 * usable_cores() // processes))
         self._pool = concurrent.futures.ProcessPoolExecutor(
             processes, mp_context=multiprocessing.get_context("spawn"), initializer=_start,
             initargs=(loaded.name, loaded.checkpoint, loaded.text_encoder_path, loaded.tokenizer_path, guidance,
-                      chunk, torch_threads, self.physics_threads))
+                      chunk, torch_threads, self.physics_threads,
+                      {key: (m.name, m.checkpoint, m.text_encoder_path, m.tokenizer_path)
+                       for key, m in (variants or {}).items()}))
 
     def submit(self, job: tuple[str, tuple[Any, ...]]) -> concurrent.futures.Future:
         """Start :meth:`~simdiff.evaluation.protocol.Generator.run_job` of ``job`` in a worker."""

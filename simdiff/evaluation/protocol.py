@@ -141,6 +141,7 @@ class Row:
     refused: int = 0  # motions the simulator would not take (not a rigid skeleton, teleport, ...)
     wall_s: float = 0.0
     note: str = ""
+    variant: str | None = None  # a second model's rows: "categorical" (None: the evaluated model)
 
 
 @dataclasses.dataclass
@@ -154,6 +155,7 @@ class EvalResults:
     timing: dict[str, Any]
     wall_s: dict[str, float]
     machine: dict[str, Any]
+    categorical: dict[str, Any] | None = None  # the categorical variant whose Table 1 rows are beside (or None)
 
     def to_dict(self) -> dict[str, Any]:
         return dataclasses.asdict(self)
@@ -170,7 +172,7 @@ class EvalResults:
             config["quick_mode"] = bool(config.pop("quick"))
         return cls(EvalConfig(**config), data["model"], data["data"], [row(r) for r in data["table1"]],
                    [row(r) for r in data["table2"]], data["response"], data["timing"], data["wall_s"],
-                   data["machine"])
+                   data["machine"], data.get("categorical"))
 
 
 # ------------------------------------------------------------------------------------------- generation
@@ -187,11 +189,13 @@ class Chunk:
     gravity: float = EARTH
     wind: tuple[float, float] = (0.0, 0.0)
     physdiff: str | None = None  # a physics projection mode: sample with PhysDiff's projection
+    variant: str | None = None  # which of the generator's models samples it (None: its main one)
 
     @property
     def key(self) -> tuple[Any, ...]:
         """What a plain chain and a PhysDiff chain must share to share their prefix (everything but ``physdiff``)."""
-        return (self.prompts, self.lengths, self.sampler, self.alpha, self.seed, self.gravity, self.wind)
+        return (self.prompts, self.lengths, self.sampler, self.alpha, self.seed, self.gravity, self.wind,
+                self.variant)
 
     @property
     def cost(self) -> int:
@@ -217,45 +221,54 @@ class Generator:
 
     ``workers``: a :class:`simdiff.evaluation.parallel.Workers` pool to run the jobs in (a job's result does not
     depend on where it runs); None runs them here. ``physics_threads``: MuJoCo rollout threads of the projections
-    (None: the controller mode's own).
+    (None: the controller mode's own). ``variants``: other loaded models by name, for chunks that name one in
+    :attr:`Chunk.variant` (each samples with its own network, schedule and feature statistics).
     """
 
     def __init__(self, loaded: Any, guidance: float = 2.5, chunk: int = 8, *, workers: Any = None,
-                 physics_threads: int | None = None) -> None:
-        from simdiff.diffusion import make_sampler
-
+                 physics_threads: int | None = None, variants: dict[str, Any] | None = None) -> None:
         self.loaded = loaded
-        self.ckpt = loaded.checkpoint
-        self.net = self.ckpt.model
+        self.models: dict[str | None, Any] = {None: loaded, **(variants or {})}
         self.guidance = guidance
         self.chunk = chunk
         self.workers = workers
         self.physics_threads = physics_threads
-        self._make_sampler = lambda name: make_sampler(name, self.ckpt.config.schedule)
         self._steps: dict[str, int] = {}  # sampler name -> network steps (for scheduling priorities)
-        self.mean = np.asarray(self.ckpt.mean, dtype=np.float64)
-        self.std = np.asarray(self.ckpt.std, dtype=np.float64)
         self.projections = self.skipped_projections = 0  # PhysDiff projections run / refused, running totals
+
+    def model(self, variant: str | None = None) -> Any:
+        """The loaded model that samples chunks of ``variant``."""
+        if variant not in self.models:
+            raise ConfigError(f"variant {variant!r}: this generator has {sorted(map(str, self.models))}")
+        return self.models[variant]
+
+    def _make_sampler(self, name: str, variant: str | None = None) -> Any:
+        from simdiff.diffusion import make_sampler
+
+        return make_sampler(name, self.model(variant).checkpoint.config.schedule)
 
     @property
     def slots(self) -> int:
         """Jobs to keep in flight: one per worker process, or one here."""
         return self.workers.processes if self.workers is not None else 1
 
-    def phi(self, batch: int, gravity: float, wind: Sequence[float]) -> torch.Tensor | None:
-        if not self.loaded.has_adapters:
+    def phi(self, batch: int, gravity: float, wind: Sequence[float], variant: str | None = None
+            ) -> torch.Tensor | None:
+        loaded = self.model(variant)
+        if not loaded.has_adapters:
             return None
-        if self.net.adapter_config.sim_encoder == "continuous":
+        if loaded.checkpoint.model.adapter_config.sim_encoder == "continuous":
             return torch.tensor([[gravity, wind[0], wind[1]]], dtype=torch.float32).repeat(batch, 1)
         return torch.zeros(batch, dtype=torch.long)  # the binary setting's one class
 
     def denoiser(self, prompts: Sequence[str], alpha: float, gravity: float = EARTH,
-                 wind: Sequence[float] = (0.0, 0.0)):
+                 wind: Sequence[float] = (0.0, 0.0), variant: str | None = None):
         from simdiff.model.simdiff_model import CFGDenoiser
 
-        text = self.loaded.text_encoder.encode(list(prompts))
-        phi = self.phi(len(prompts), gravity, wind) if alpha != 0.0 else None
-        return CFGDenoiser(self.net, text, phi=phi, alpha=alpha, guidance=self.guidance)
+        loaded = self.model(variant)
+        text = loaded.text_encoder.encode(list(prompts))
+        phi = self.phi(len(prompts), gravity, wind, variant) if alpha != 0.0 else None
+        return CFGDenoiser(loaded.checkpoint.model, text, phi=phi, alpha=alpha, guidance=self.guidance)
 
     def sample_chunk(self, chunk: Chunk, keep: bool = False, start: tuple[Any, float] | None = None) -> ChunkResult:
         """Sample one chunk here. ``keep`` (a plain chunk): keep the chain at the first PhysDiff step in the
@@ -265,13 +278,16 @@ class Generator:
         from simdiff.physdiff import physdiff_sample, projection_steps
         from simdiff.physics import Environment
 
+        ckpt = self.model(chunk.variant).checkpoint
+        mean, std = np.asarray(ckpt.mean, dtype=np.float64), np.asarray(ckpt.std, dtype=np.float64)
         frames = max(chunk.lengths)
-        shape = (len(chunk.prompts), self.net.backbone_config.njoints, self.net.backbone_config.nfeats, frames)
-        chain = self._make_sampler(chunk.sampler)
+        backbone = ckpt.model.backbone_config
+        shape = (len(chunk.prompts), backbone.njoints, backbone.nfeats, frames)
+        chain = self._make_sampler(chunk.sampler, chunk.variant)
         generator = torch.Generator().manual_seed(chunk.seed)
         first = max(projection_steps(chain))
         t0 = time.perf_counter()
-        denoiser = self.denoiser(chunk.prompts, chunk.alpha, chunk.gravity, chunk.wind)
+        denoiser = self.denoiser(chunk.prompts, chunk.alpha, chunk.gravity, chunk.wind, chunk.variant)
         result = ChunkResult([], 0.0)
         if chunk.physdiff is None:
             states = {first: None} if keep else None
@@ -283,7 +299,7 @@ class Generator:
                 result.kept = (states[first], (marks[done - 1] if done else t0) - t0)
         else:
             env = Environment(gravity=chunk.gravity, wind=chunk.wind)
-            x, hook = physdiff_sample(denoiser, shape, env, self.mean, self.std, chain, generator,
+            x, hook = physdiff_sample(denoiser, shape, env, mean, std, chain, generator,
                                       lengths=list(chunk.lengths), mode=chunk.physdiff, project=self._project(),
                                       **({} if start is None else {"start": start[0]}))
             result.projection_s = hook.projection_seconds
@@ -291,7 +307,7 @@ class Generator:
             result.refused = sum(r.success is None for r in hook.records)
             result.shared_steps = 0 if start is None else chain.num_steps - 1 - start[0].index
         result.wall_s = time.perf_counter() - t0 + (0.0 if start is None else start[1])
-        feats = x[:, :, 0, :].permute(0, 2, 1).numpy().astype(np.float64) * self.std + self.mean
+        feats = x[:, :, 0, :].permute(0, 2, 1).numpy().astype(np.float64) * std + mean
         result.features = [feats[i, :n].astype(np.float32) for i, n in enumerate(chunk.lengths)]
         return result
 
@@ -400,14 +416,15 @@ class Generator:
         return r.features, r.wall_s, r.projection_s
 
     def set_chunks(self, prompts: Sequence[str], lengths: Sequence[int], sampler: str, alpha: float, seed: int,
-                   physdiff: str | None = None) -> tuple[list[Chunk], list[np.ndarray]]:
+                   physdiff: str | None = None, variant: str | None = None
+                   ) -> tuple[list[Chunk], list[np.ndarray]]:
         """The chunks of a set (draws of similar length together) and, per chunk, the input positions it holds."""
         order = np.argsort(np.asarray(lengths), kind="stable")
         chunks, where = [], []
         for c, first in enumerate(range(0, len(order), self.chunk)):
             idx = order[first: first + self.chunk]
             chunks.append(Chunk(tuple(prompts[i] for i in idx), tuple(int(lengths[i]) for i in idx), sampler,
-                                float(alpha), seed * 1000 + c, physdiff=physdiff))
+                                float(alpha), seed * 1000 + c, physdiff=physdiff, variant=variant))
             where.append(idx)
         return chunks, where
 
@@ -550,16 +567,18 @@ class RowSpec:
     reps: int
     physdiff: bool = False
     track: bool = True
+    variant: str | None = None  # a second model's row (its name in the generator)
 
     @property
     def part(self) -> str:
         """Its name in the parts folder."""
-        return (f"row {self.method} {self.sampler} {self.alpha} {self.n}x{self.reps}"
-                f"{' projected' if self.physdiff else ''}{'' if self.track else ' untracked'}")
+        return (f"row {self.method}{'' if self.variant is None else ' ' + self.variant} {self.sampler} {self.alpha} "
+                f"{self.n}x{self.reps}{' projected' if self.physdiff else ''}{'' if self.track else ' untracked'}")
 
     @property
     def label(self) -> str:
-        return f"{self.method} {self.sampler or ''} alpha={self.alpha}"
+        variant = "" if self.variant is None else f" ({self.variant})"
+        return f"{self.method}{variant} {self.sampler or ''} alpha={self.alpha}"
 
 
 @dataclasses.dataclass
@@ -574,16 +593,23 @@ class _Sampled:
     refused: int
 
 
+#: The name of the categorical variant's rows and model in a run that has one.
+CATEGORICAL = "categorical"
+
+
 class _Run:
     def __init__(self, loaded: Any, data: Path, config: EvalConfig, evaluator: Any,
-                 progress: Callable[[str], Any] | None, parts: "_Parts | None" = None, workers: Any = None) -> None:
+                 progress: Callable[[str], Any] | None, parts: "_Parts | None" = None, workers: Any = None,
+                 categorical: Any = None) -> None:
         from simdiff.evaluation.t2m_dataset import CaptionedMotions
 
         self.parts = parts
         self.cfg = config
         self.loaded = loaded
+        self.categorical = categorical
         self.workers = workers
-        self.gen = Generator(loaded, config.guidance, config.chunk, workers=workers)
+        self.gen = Generator(loaded, config.guidance, config.chunk, workers=workers,
+                             variants=None if categorical is None else {CATEGORICAL: categorical})
         self.ev = evaluator
         self.test = CaptionedMotions(data, config.split)
         self.progress = progress or (lambda msg: None)
@@ -630,7 +656,8 @@ class _Run:
                     continue
                 chunks, where = gen.set_chunks([d.caption.text for d in draws], [d.length for d in draws],
                                                s.sampler, s.alpha, seed=cfg.seed * 100 + r,
-                                               physdiff=cfg.projection_mode if s.physdiff else None)
+                                               physdiff=cfg.projection_mode if s.physdiff else None,
+                                               variant=s.variant)
                 sets.append(chunks)
                 owners.append((i, r, where))
         sets_left = {i: sum(o[0] == i for o in owners) for i in todo}
@@ -643,7 +670,7 @@ class _Run:
                 notes.append(f"{m.refused} of {m.projections} projections refused by the simulator (the model's "
                              "x0 kept there)")
             row = Row(s.method, s.sampler, s.alpha, s.n, s.reps, _summaries(m.text), m.physics, *rate_of(verdicts),
-                      m.wall_s, "; ".join(notes))
+                      m.wall_s, "; ".join(notes), s.variant)
             rows[i] = row
             if self.parts is not None:
                 self.parts.put(s.part, row)
@@ -714,6 +741,9 @@ class _Run:
             specs.append(RowSpec("physdiff", sampler, 0.0, cfg.physdiff_samples, 1, physdiff=True))
             if self.simdiff_alpha is not None:
                 specs.append(RowSpec("simdiff", sampler, self.simdiff_alpha, n, reps))
+            if self.categorical is not None:  # the same draws and noise as every other row of this sampler
+                specs.append(RowSpec("simdiff", sampler, self.categorical.default_alpha, n, reps,
+                                     variant=CATEGORICAL))
         return self._rows(specs)
 
     def table2(self) -> list[Row]:
@@ -871,8 +901,13 @@ def first_sample_seconds(model: Any) -> float:
 
 def run_evaluation(model: Any = None, data: str | Path = "datasets/library", config: EvalConfig | None = None,
                    evaluator: Any = None, progress: Callable[[str], Any] | None = None,
-                   parts: str | Path | None = None, resume: bool = False, workers: int = 1) -> EvalResults:
+                   parts: str | Path | None = None, resume: bool = False, workers: int = 1,
+                   categorical: Any = None) -> EvalResults:
     """Run every measurement of the report for ``model`` (name, path or LoadedModel; None = bundled default).
+
+    ``categorical``: a categorical (binary-setting) variant (name, path or LoadedModel) whose SimDiff rows go into
+    Table 1 beside the model's, on the same draws and noise (the paper's Table 1 SimDiff is that setting). Only
+    Table 1: it has no environment input to sweep or respond, and its network times as the model's does.
 
     ``workers``: processes to sample and project in (:mod:`.parallel`; each with this process's torch thread
     count); 1 does everything here. The results do not depend on it; the timing section always runs here, alone.
@@ -886,15 +921,21 @@ def run_evaluation(model: Any = None, data: str | Path = "datasets/library", con
     if isinstance(workers, bool) or not isinstance(workers, int) or workers < 1:
         raise ConfigError(f"workers: expected an integer >= 1, got {workers!r}")
     config = config or EvalConfig.full()
+    loaded = model if isinstance(model, LoadedModel) else load_model(model)
+    variant = None
+    if categorical is not None:
+        variant = categorical if isinstance(categorical, LoadedModel) else load_model(categorical)
+        _check_categorical(loaded, variant)
     if evaluator is None:
         from simdiff.evaluation.evaluator import load_evaluator
 
         evaluator = load_evaluator()
-    loaded = model if isinstance(model, LoadedModel) else load_model(model)
     store = None
     if parts is not None:
         fingerprint = {"config": dataclasses.asdict(config), "model": loaded.name, "meta": loaded.checkpoint.meta,
                        "data": str(data)}
+        if variant is not None:  # only then: a one-model run's parts keep the fingerprint they always had
+            fingerprint["categorical"] = {"model": variant.name, "meta": variant.checkpoint.meta}
         store = _Parts(Path(parts), fingerprint, resume)
     with contextlib.ExitStack() as stack:
         pool = None
@@ -902,17 +943,42 @@ def run_evaluation(model: Any = None, data: str | Path = "datasets/library", con
             from simdiff.evaluation.parallel import Workers
 
             pool = stack.enter_context(Workers(loaded, config.guidance, config.chunk, workers,
-                                               torch.get_num_threads()))
-        results = _evaluate(loaded, model, Path(data), config, evaluator, progress, store, pool)
+                                               torch.get_num_threads(),
+                                               variants=None if variant is None else {CATEGORICAL: variant}))
+        results = _evaluate(loaded, model, Path(data), config, evaluator, progress, store, pool, variant)
     results.machine["workers"] = workers
     return results
 
 
+def _check_categorical(loaded: Any, variant: Any) -> None:
+    """Refuse a ``categorical`` variant that is not one, or beside a model that already is."""
+    def encoder(m: Any) -> str | None:
+        return m.checkpoint.model.adapter_config.sim_encoder if m.has_adapters else None
+
+    if encoder(variant) != "categorical":
+        raise ConfigError(f"categorical: {variant.name} has "
+                          f"{'no adapters' if encoder(variant) is None else encoder(variant) + ' adapters'}; "
+                          "expected a categorical (binary-setting) model such as simdiff-small-binary")
+    if encoder(loaded) == "categorical":
+        raise ConfigError(f"categorical: the evaluated model {loaded.name} is itself categorical; its SimDiff rows "
+                          "are that setting already")
+
+
+def _model_info(loaded: Any) -> dict[str, Any]:
+    ckpt = loaded.checkpoint
+    return {"name": loaded.name, "kind": ckpt.kind, "has_adapters": loaded.has_adapters,
+            "default_alpha": loaded.default_alpha, "provisional": loaded.provisional,
+            "backbone": ckpt.config.backbone.to_dict(),
+            "adapters": ckpt.config.adapters.to_dict() if ckpt.config.adapters else None,
+            "meta": ckpt.meta}
+
+
 def _evaluate(loaded: Any, model: Any, data: Path, config: EvalConfig, evaluator: Any,
-              progress: Callable[[str], Any] | None, store: "_Parts | None", pool: Any) -> EvalResults:
+              progress: Callable[[str], Any] | None, store: "_Parts | None", pool: Any,
+              categorical: Any = None) -> EvalResults:
     from simdiff.generation import LoadedModel
 
-    run = _Run(loaded, data, config, evaluator, progress, store, pool)
+    run = _Run(loaded, data, config, evaluator, progress, store, pool, categorical)
     walls: dict[str, float] = {}
 
     def timed(name: str, fn: Callable[[], Any]) -> Any:
@@ -934,13 +1000,8 @@ def _evaluate(loaded: Any, model: Any, data: Path, config: EvalConfig, evaluator
     timing = timed("timing", run.timing)
     if config.first_sample and not isinstance(model, LoadedModel):
         timing["first_sample_s"] = timed("first sample", lambda: first_sample_seconds(model))
-    ckpt = loaded.checkpoint
-    model_info = {"name": loaded.name, "kind": ckpt.kind, "has_adapters": loaded.has_adapters,
-                  "default_alpha": loaded.default_alpha, "provisional": loaded.provisional,
-                  "backbone": ckpt.config.backbone.to_dict(),
-                  "adapters": ckpt.config.adapters.to_dict() if ckpt.config.adapters else None,
-                  "meta": ckpt.meta}
     data_info = {"root": str(data), "split": config.split, "entries": len(run.test)}
     machine = {"platform": platform.platform(), "python": platform.python_version(), "torch": torch.__version__,
                "threads": torch.get_num_threads(), "gpu": torch.cuda.is_available(), "cpu": host.describe()}
-    return EvalResults(config, model_info, data_info, table1, table2, response, timing, walls, machine)
+    return EvalResults(config, _model_info(loaded), data_info, table1, table2, response, timing, walls, machine,
+                       None if categorical is None else _model_info(categorical))

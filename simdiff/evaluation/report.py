@@ -14,7 +14,7 @@ from typing import Any, Sequence
 import numpy as np
 
 from simdiff.evaluation import paper_reference as paper
-from simdiff.evaluation.protocol import EvalResults, Row
+from simdiff.evaluation.protocol import CATEGORICAL, EvalResults, Row
 from simdiff.evaluation.text_motion import Estimate
 
 REPORT_FILE = "README.md"
@@ -48,9 +48,13 @@ def _mean(e: Estimate | dict | None) -> float | None:
     return e.mean if isinstance(e, Estimate) else e["mean"]
 
 
+def _method_name(row: Row) -> str:
+    return METHOD_NAMES[row.method] + ("" if row.variant is None else f" ({row.variant})")
+
+
 def _row_md(row: Row) -> str:
     text = row.text or {}
-    cells = [METHOD_NAMES[row.method], row.sampler or "-", "-" if row.alpha is None else f"{row.alpha:g}",
+    cells = [_method_name(row), row.sampler or "-", "-" if row.alpha is None else f"{row.alpha:g}",
              f"{row.samples} x {row.replications}"]
     cells += [_est(text.get(c)) for c in TEXT_COLS]
     cells += [_num(row.physics[c], 3) for c in PHYS_COLS]
@@ -67,8 +71,8 @@ def _paper_md(values: Sequence[float], label: str) -> str:
     return "| " + " | ".join(cells) + " |"
 
 
-def _find(rows: Sequence[Row], method: str, sampler: str | None) -> Row | None:
-    return next((r for r in rows if r.method == method and r.sampler == sampler), None)
+def _find(rows: Sequence[Row], method: str, sampler: str | None, variant: str | None = None) -> Row | None:
+    return next((r for r in rows if r.method == method and r.sampler == sampler and r.variant == variant), None)
 
 
 # ------------------------------------------------------------------------------------------- plots
@@ -203,11 +207,14 @@ def targets(results: EvalResults) -> list[tuple[str, str, bool | None, str]]:
     out: list[tuple[str, str, bool | None, str]] = []
     cause_model = _model_cause(results)
     rows = results.table1
-    for sampler in results.config.samplers:
-        base, sim = _find(rows, "backbone", sampler), _find(rows, "simdiff", sampler)
-        name = f"SimDiff vs backbone ({sampler}): penetration <= 1/3, sliding <= 1/2, FID <= 1.2x, R-prec >= -0.03"
+    variants: list[str | None] = [None] + ([CATEGORICAL] if results.categorical else [])
+    for variant, sampler in ((v, s) for v in variants for s in results.config.samplers):
+        base, sim = _find(rows, "backbone", sampler), _find(rows, "simdiff", sampler, variant)
+        who = "SimDiff" if variant is None else f"SimDiff {variant} ({results.categorical['name']})"
+        name = f"{who} vs backbone ({sampler}): penetration <= 1/3, sliding <= 1/2, FID <= 1.2x, R-prec >= -0.03"
+        cause_sim = cause_model if variant is None else ""  # the variant's adapters are its own
         if sim is None or base is None:
-            out.append((name, "not measured", None, cause_model or "no SimDiff row"))
+            out.append((name, "not measured", None, cause_sim or "no SimDiff row"))
             continue
         pen = sim.physics["penetration"] / max(base.physics["penetration"], 1e-12)
         slide = sim.physics["sliding"] / max(base.physics["sliding"], 1e-12)
@@ -220,9 +227,10 @@ def targets(results: EvalResults) -> list[tuple[str, str, bool | None, str]]:
             ok = ok and fid <= 1.2 and dr >= -0.03
         cause = ""
         if not ok:
-            cause = cause_model or ("SimDiff's samples equal the backbone's" if _same_outputs(sim, base) else
-                                    "the adapters do not remove enough floor contact artefacts at this alpha "
-                                    f"({sim.alpha:g}); see Table 2 for other scales")
+            sweep = "; see Table 2 for other scales" if variant is None else ""
+            cause = cause_sim or ("SimDiff's samples equal the backbone's" if _same_outputs(sim, base) else
+                                  "the adapters do not remove enough floor contact artefacts at this alpha "
+                                  f"({sim.alpha:g}){sweep}")
         out.append((name, measured, ok, cause))
     resp = results.response
     if "skipped" in resp:
@@ -306,7 +314,9 @@ def _table1_md(results: EvalResults) -> list[str]:
         lines.append(_row_md(row))
         ref = paper.TABLE1.get((row.method, row.sampler))
         if ref is not None:
-            lines.append(_paper_md(ref, "paper (HumanML3D)"))
+            # The paper's Table 1 SimDiff is its binary setting (section 4.2: 18,201 tracked HumanML3D motions).
+            lines.append(_paper_md(ref, "paper (HumanML3D, binary setting)" if row.method == "simdiff"
+                                   else "paper (HumanML3D)"))
     return lines
 
 
@@ -329,6 +339,13 @@ def _timing_md(timing: dict[str, Any]) -> list[str]:
         lines.append(f"| {label} | {t['backbone']:.2f} | {_num(t.get('simdiff'), 2)} | {t['physdiff']:.2f} | "
                      f"**{_num(r.get('physdiff/simdiff'), 1)}x** | {_num(r.get('simdiff/backbone'), 2)}x |")
     return lines
+
+
+def _categorical_md(info: dict[str, Any] | None) -> str:
+    if info is None:
+        return ""
+    return (f"; SimDiff ({CATEGORICAL}) = `{info['name']}`, the binary setting's variant (one class, 'tracked "
+            f"under Earth'), at its default alpha {info['default_alpha']:g}, on the same captions, crops and noise")
 
 
 def _workers(n: int) -> str:
@@ -375,7 +392,8 @@ def write_report(results: EvalResults, out_dir: str | Path, command: str = "simd
         verdict = "no verdict" if ok is None else ("**met**" if ok else "**missed**")
         lines.append("| " + " | ".join(c.replace("|", "\\|") for c in (name, measured, verdict, cause)) + " |")
     lines += ["", "## Table 1 analogue", "",
-              f"SimDiff at the checkpoint's default alpha, g = -9.81, no wind; PhysDiff = the backbone with the "
+              f"SimDiff at the checkpoint's default alpha, g = -9.81, no wind"
+              f"{_categorical_md(results.categorical)}; PhysDiff = the backbone with the "
               f"physics projection ({cfg.projection_mode} controller mode) at End4/Space1 (ddim50) or steps "
               f"[60, 40, 20, 0] (ddpm1000). N x R = samples x replications (mean ± 1.96 std/sqrt(R) when R > 1); "
               f"physics metrics pooled over every frame of every sample (CLoSD protocol, HumanML3D floor). "
@@ -384,7 +402,7 @@ def write_report(results: EvalResults, out_dir: str | Path, command: str = "simd
               f"min(300, N) pairs; FID from {cfg.samples} or fewer samples in a 128-d space is biased upward, so "
               "the ground-truth row (a second independent draw of the split) is the floor for that N.", ""]
     lines += _table1_md(results)
-    notes = [f"- {METHOD_NAMES[r.method]} {r.sampler}: {r.note}" for r in results.table1 if r.note]
+    notes = [f"- {_method_name(r)} {r.sampler}: {r.note}" for r in results.table1 if r.note]
     lines += [""] + notes + ([""] if notes else [])
     lines += ["## Table 2 analogue: adapter scale", ""]
     if results.table2:

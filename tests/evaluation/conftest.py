@@ -108,3 +108,27 @@ def one_thread():
     torch.set_num_threads(1)
     yield
     torch.set_num_threads(before)
+
+
+@pytest.fixture(scope="session")
+def tiny_categorical(tiny_model, tmp_path_factory):
+    """The binary setting's variant of :func:`tiny_model`: the same backbone weights, categorical adapters (one
+    class) made non-zero, default alpha 1, as ``simdiff-small-binary`` is of ``simdiff-small``."""
+    import torch
+
+    from simdiff.generation import load_model
+    from simdiff.model import AdapterConfig, SimDiffModel, save_checkpoint
+
+    base = tiny_model.checkpoint
+    torch.manual_seed(2)
+    model = SimDiffModel(base.model.backbone_config,
+                         AdapterConfig(sim_encoder="categorical", num_classes=1, default_alpha=1.0)).eval()
+    model.backbone.load_state_dict(base.model.backbone.state_dict())
+    gen = torch.Generator().manual_seed(3)
+    with torch.no_grad():
+        for layer in model.adapters.layers:
+            for adapter in layer.values():
+                adapter.up.weight.copy_(torch.randn(adapter.up.weight.shape, generator=gen) * 0.2)
+    path = save_checkpoint(tmp_path_factory.mktemp("model") / "tiny-binary" / "model.pt", model,
+                           stats=(base.mean, base.std), meta={"note": "untrained tiny binary-setting variant"})
+    return load_model(path)

@@ -55,6 +55,18 @@ def test_tables_measured_in_workers_equal_the_tables_measured_here(tiny_model, t
     assert [r.tracked_n for r in here.table1()] == [2, 2, 2, 2]
 
 
+def test_a_variant_model_samples_in_workers_as_it_does_here(tiny_model, tiny_categorical, one_thread):
+    """The categorical variant travels to the workers beside the main model (Table 1's binary rows run there)."""
+    variants = {"categorical": tiny_categorical}
+    here = Generator(tiny_model, chunk=1, variants=variants)
+    chunks, where = here.set_chunks(PROMPTS, LENGTHS, "ddim:5", 1.0, seed=5, variant="categorical")
+    with Workers(tiny_model, guidance=2.5, chunk=1, processes=2, torch_threads=1, variants=variants) as pool:
+        there = Generator(tiny_model, chunk=1, workers=pool, variants=variants)
+        for a, b in zip(here.in_input_order(where, here.run_chunks(chunks)),
+                        there.in_input_order(where, there.run_chunks(chunks))):
+            np.testing.assert_array_equal(a, b)
+
+
 def test_tracked_rate_in_workers_equals_the_rate_here(tiny_model, workers):
     feats, _ = Generator(tiny_model, chunk=1).run_set(PROMPTS[:2], [40, 40], "ddim:5", 0.0, seed=0)
     motions = joints_of(feats)

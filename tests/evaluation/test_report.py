@@ -13,7 +13,7 @@ import pytest
 from PIL import Image
 
 from simdiff.errors import ConfigError
-from simdiff.evaluation.protocol import EvalConfig, Generator, run_evaluation
+from simdiff.evaluation.protocol import EvalConfig, EvalResults, Generator, run_evaluation
 from simdiff.evaluation.report import REPORT_FILE, RESULTS_FILE, write_report
 
 ALPHAS = (0.1, 1.0)
@@ -170,7 +170,7 @@ def test_config_refuses_bad_sizes():
         EvalConfig(samplers=("ddim25",))
 
 
-def test_cli_help_and_usage_errors(capsys):
+def test_cli_help_and_usage_errors(capsys, tmp_path):
     from simdiff.cli.eval import main
 
     with pytest.raises(SystemExit) as exc:
@@ -182,6 +182,11 @@ def test_cli_help_and_usage_errors(capsys):
         with pytest.raises(SystemExit) as exc:
             main(["--quick", flag, value, "--out", "unused"])
         assert exc.value.code == 2 and f"{flag}: expected an integer >= 1, got '{value}'" in capsys.readouterr().err
+    # The bundled default is continuous: refused as the variant, in one line, before anything is measured.
+    assert main(["--quick", "--categorical", "simdiff-small", "--out", str(tmp_path / "eval")]) == 2
+    assert ("simdiff-small has continuous adapters; expected a categorical (binary-setting) model such as "
+            "simdiff-small-binary") in capsys.readouterr().err
+    assert not (tmp_path / "eval").exists()
 
 
 def test_full_and_quick_configs_are_plain_data():
@@ -271,3 +276,69 @@ def test_a_categorical_model_gets_no_environment_response(tiny_library, tmp_path
     run = _Run(loaded, tiny_library, EvalConfig.quick(response_seeds=1), None, None)
     assert run.response() == {"skipped": "a categorical (binary setting) model: its one class is 'tracked under "
                                          "Earth', gravity and wind are not inputs"}
+
+
+# ------------------------------------------------------------------------------------------- the categorical rows
+
+@pytest.fixture(scope="module")
+def with_categorical(tiny_model, tiny_categorical, tiny_library, tmp_path_factory):
+    config = EvalConfig.quick(physdiff_samples=1, tracked_samples=1, alphas=ALPHAS, response_seeds=2,
+                              chunk=32, first_sample=False)
+    results = run_evaluation(tiny_model, tiny_library, config, categorical=tiny_categorical)
+    return results, write_report(results, tmp_path_factory.mktemp("report"), command="simdiff-eval (test)")
+
+
+def test_the_categorical_variant_joins_table1_on_the_same_draws(report, with_categorical):
+    """Its rows come after the model's, at its own default alpha; every other row is the one-model run's, bit
+    for bit (adding a variant changes no draw, crop or noise), and so are Table 2 and the response."""
+    alone, _ = report
+    results, _ = with_categorical
+    assert [(r.method, r.variant) for r in results.table1] == [
+        ("ground truth", None), ("backbone", None), ("physdiff", None), ("simdiff", None),
+        ("simdiff", "categorical")]
+    variant = results.table1[-1]
+    assert variant.alpha == 1.0 and variant.tracked_n == 1 and set(variant.text) == set(alone.table1[-1].text)
+    assert variant.physics != results.table1[-2].physics  # its own adapters, not the continuous model's
+    strip = lambda rows: [dataclasses.replace(r, wall_s=0.0) for r in rows]  # noqa: E731
+    assert strip(results.table1[:-1]) == strip(alone.table1)
+    assert strip(results.table2) == strip(alone.table2) and results.response == alone.response
+    assert results.categorical["name"] == "tiny-binary" and results.categorical["adapters"]["sim_encoder"] == \
+        "categorical"
+
+
+def test_a_variant_chunk_samples_as_that_model_would_on_its_own(tiny_model, tiny_categorical):
+    prompts, lengths = ["a person walks forward.", "a person jumps up high."], [30, 24]
+    alone, _ = Generator(tiny_categorical, chunk=1).run_set(prompts, lengths, "ddim:5", 1.0, seed=4)
+    gen = Generator(tiny_model, chunk=1, variants={"categorical": tiny_categorical})
+    chunks, where = gen.set_chunks(prompts, lengths, "ddim:5", 1.0, seed=4, variant="categorical")
+    beside = gen.in_input_order(where, gen.run_chunks(chunks))
+    for a, b in zip(alone, beside):
+        np.testing.assert_array_equal(a, b)
+    main, _ = gen.run_set(prompts, lengths, "ddim:5", 1.0, seed=4)
+    assert not np.array_equal(main[0], beside[0])
+    with pytest.raises(ConfigError, match="variant 'other'"):
+        gen.model("other")
+
+
+def test_the_report_names_the_variant_and_judges_it_against_the_backbone(with_categorical, tmp_path):
+    results, path = with_categorical
+    text = path.read_text()
+    table = text.split("## Table 1 analogue")[1].split("## Table 2")[0]
+    assert "`tiny-binary`, the binary setting's variant" in table
+    ours = [line for line in table.splitlines() if line.startswith("| SimDiff")]
+    assert [line.split(" | ")[0] for line in ours] == ["| SimDiff", "| SimDiff (categorical)"]
+    assert table.count("*paper (HumanML3D, binary setting)*") == 2  # the paper's Table 1 SimDiff, beside both
+    verdicts = [line for line in text.split("## Targets")[1].split("## Table 1")[0].splitlines()
+                if line.startswith("| SimDiff categorical (tiny-binary) vs backbone (ddim50)")]
+    assert len(verdicts) == 1 and "penetration x" in verdicts[0]
+    again = EvalResults.from_dict(json.loads((path.parent / RESULTS_FILE).read_text()))
+    assert again.categorical == json.loads(json.dumps(results.categorical))  # JSON's lists for tuples
+    assert again.table1[-1].variant == "categorical"
+    assert write_report(again, tmp_path).read_text().split("## Targets")[1] == text.split("## Targets")[1]
+
+
+def test_only_a_categorical_model_can_be_the_variant(tiny_model, tiny_categorical, tiny_library):
+    with pytest.raises(ConfigError, match="tiny has continuous adapters; expected a categorical"):
+        run_evaluation(tiny_categorical, tiny_library, EvalConfig.quick(), categorical=tiny_model)
+    with pytest.raises(ConfigError, match="tiny-binary is itself categorical"):
+        run_evaluation(tiny_categorical, tiny_library, EvalConfig.quick(), categorical=tiny_categorical)
