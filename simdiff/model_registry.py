@@ -15,6 +15,9 @@ from simdiff.errors import ConfigError
 MODELS_DIR = Path(__file__).resolve().parent / "assets" / "models"
 #: The model ``model=None`` means.
 DEFAULT_MODEL = "simdiff-small"
+#: The default's binary-setting variant (categorical Sim Encoder, the same backbone): ``simdiff-eval`` of the
+#: default puts its rows beside the default's in Table 1.
+DEFAULT_CATEGORICAL = "simdiff-small-binary"
 #: File name of the checkpoint inside a model folder (its config JSON is ``model.json``).
 MODEL_FILE = "model.pt"
 

@@ -3,7 +3,7 @@
 Examples:
   simdiff-eval --quick                                   # CI sizes, the bundled default model, docs/eval/quick
   simdiff-eval --out docs/eval/full                      # full sizes (59 min on 2 AVX2 cores, 2 workers)
-  simdiff-eval --out docs/eval/full --categorical simdiff-small-binary   # + the binary variant's Table 1 rows
+  simdiff-eval --out /tmp/eval --categorical none        # without the binary variant's Table 1 rows
   simdiff-eval --model runs/adapters/model.pt --samples 96 --replications 3 --out /tmp/eval
   simdiff-eval --model simdiff-small --data /path/to/HumanML3D --out eval_hml3d
   simdiff-eval --from-results docs/eval/quick/results.json --out docs/eval/quick   # re-render only
@@ -24,8 +24,18 @@ import shutil
 import sys
 from pathlib import Path
 
+from simdiff.model_registry import DEFAULT_CATEGORICAL, available_models
+
 #: Where a run keeps its finished rows and sections until the report is written (``--resume`` goes on from them).
 PARTS_DIR = ".partial"
+
+
+def categorical_model(model: str | None, categorical: str | None) -> str | None:
+    """The ``--categorical`` model to evaluate beside ``--model``: as given ('none': none), else the bundled
+    default's binary variant when the model is the bundled default (None) and that variant is installed."""
+    if categorical is not None:
+        return None if categorical.lower() == "none" else categorical
+    return DEFAULT_CATEGORICAL if model is None and DEFAULT_CATEGORICAL in available_models() else None
 
 
 def _positive(text: str) -> int:
@@ -44,7 +54,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--model", help="bundled model name or checkpoint path (default: the bundled default)")
     p.add_argument("--categorical", metavar="MODEL",
                    help="a categorical (binary-setting) model whose SimDiff rows join Table 1 on the same draws "
-                        "(e.g. simdiff-small-binary; adds about a quarter to a full run)")
+                        f"(default: {DEFAULT_CATEGORICAL} when --model is not given, else none; 'none': no such "
+                        "rows)")
     p.add_argument("--data", default="datasets/library", help="HumanML3D-format folder with a test split")
     p.add_argument("--out", help="report folder (default: docs/eval/quick with --quick, else docs/eval/full)")
     p.add_argument("--quick", action="store_true", help="CI sizes: ddim50 only, 32 samples, 1 replication")
@@ -99,7 +110,8 @@ def main(argv: list[str] | None = None) -> int:
 
             workers = args.workers if args.workers is not None else default_processes(args.threads)
             results = run_evaluation(args.model, args.data, config, progress=log.info, parts=parts,
-                                     resume=args.resume, workers=workers, categorical=args.categorical)
+                                     resume=args.resume, workers=workers,
+                                     categorical=categorical_model(args.model, args.categorical))
         command = ("simdiff-eval " + shlex.join(argv if argv is not None else sys.argv[1:])).strip()
         if args.from_results:
             command = results.machine.get("command", "simdiff-eval") + " (re-rendered by " + command + ")"

@@ -189,6 +189,17 @@ def test_cli_help_and_usage_errors(capsys, tmp_path):
     assert not (tmp_path / "eval").exists()
 
 
+def test_the_bundled_default_is_evaluated_beside_its_binary_variant_unless_told_otherwise():
+    from simdiff.cli.eval import categorical_model
+    from simdiff.model_registry import DEFAULT_CATEGORICAL, available_models
+
+    assert DEFAULT_CATEGORICAL in available_models()  # bundled beside the default
+    assert categorical_model(None, None) == DEFAULT_CATEGORICAL
+    assert categorical_model("runs/adapters/model.pt", None) is None  # another model: its own variant, if any
+    assert categorical_model(None, "none") is None and categorical_model(None, "NONE") is None
+    assert categorical_model("simdiff-small", "runs/binary/model.pt") == "runs/binary/model.pt"
+
+
 def test_full_and_quick_configs_are_plain_data():
     """Every field is data: a field named like a classmethod once took the method as its default, and the full
     report then failed to serialise its configuration after an hour of measuring."""
