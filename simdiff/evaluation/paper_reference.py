@@ -2,7 +2,9 @@
 
 Source: ``shared/paper/simdiff_paper.txt``, Table 1 (tab:table1) and Table 2 (tab:adapter_scale_ablation); see
 also FACTS.md section 5. Columns: R-precision top-3, MM-Dist, FID, Diversity, penetration, floating, sliding (mm).
-They were measured with the official evaluator on HumanML3D and are comparable with ours only in direction.
+They were measured with the official evaluator on HumanML3D and are comparable with ours only in direction. Its
+SimDiff rows (Table 1 and the Table 2 ablation, whose alpha 0.1 row is Table 1's ddim50 row) are the binary-setting
+model, fine-tuned on the HumanML3D motions the tracker kept ("Binary Physical Plausibility").
 """
 from __future__ import annotations
 

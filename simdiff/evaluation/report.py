@@ -314,7 +314,8 @@ def _table1_md(results: EvalResults) -> list[str]:
         lines.append(_row_md(row))
         ref = paper.TABLE1.get((row.method, row.sampler))
         if ref is not None:
-            # The paper's Table 1 SimDiff is its binary setting (section 4.2: 18,201 tracked HumanML3D motions).
+            # The paper's Table 1 SimDiff is its binary setting ("Binary Physical Plausibility": 18,201 tracked
+            # HumanML3D motions); its continuous model is only in the generalisation figure.
             lines.append(_paper_md(ref, "paper (HumanML3D, binary setting)" if row.method == "simdiff"
                                    else "paper (HumanML3D)"))
     return lines
