@@ -6,6 +6,8 @@ Examples:
   simdiff-dataset library --out /tmp/lib --clips 100 --seed 3
   simdiff-dataset augment datasets/library --out datasets/binary --setting binary
   simdiff-dataset augment datasets/library --out datasets/diverse --setting diverse --conditions 30 --mode fast
+  simdiff-dataset augment datasets/library --out datasets/walk_wind --setting diverse --families walk,run --vary wind_x,wind_y --seed 1
+      # more wind on walks only; seed 1 keeps its clip ids apart from a seed-0 run's, so the two merge
   simdiff-dataset augment HumanML3D/ --out aug --setting diverse --ray ray://head:10001   # on a Ray cluster
   simdiff-dataset merge datasets/aug_jumps datasets/aug_everyday --out datasets/aug_all     # one folder of both
   simdiff-dataset sheet --out docs/library_families.png                          # contact sheet of every family
@@ -44,7 +46,12 @@ def _parser() -> argparse.ArgumentParser:
     aug.add_argument("--per-family", type=int, default=None, metavar="N",
                      help="the first N clips by id of each family per split (before --max-seconds drops long ones)")
     aug.add_argument("--max-seconds", type=float, default=None, help="skip source clips longer than this")
-    aug.add_argument("--seed", type=int, default=0)
+    aug.add_argument("--seed", type=int, default=0,
+                     help="environment and rollout seeds; other than 0 it also tags the clip ids (<id>_s<seed>_<k>), "
+                          "so a second run over the same clips merges with the first")
+    aug.add_argument("--vary", default=None, metavar="P,Q",
+                     help="diverse setting: the parameters an environment may change, among gravity,wind_x,wind_y "
+                          "(default all three, one at a time, as in the paper)")
     aug.add_argument("--workers", type=int, default=None, help="local processes (default: CPU count)")
     aug.add_argument("--ray", nargs="?", const="local", default=None, metavar="ADDRESS",
                      help="run on a Ray cluster at ADDRESS (without ADDRESS: the local Ray, started if none runs)")
@@ -82,7 +89,8 @@ def main(argv: list[str] | None = None) -> int:
                                 dl2_space=args.dl2_space, dl2_max=args.dl2_max, seed=args.seed,
                                 splits=tuple(args.split) if args.split else None, limit=args.limit,
                                 families=tuple(args.families.split(",")) if args.families else None,
-                                per_family=args.per_family, max_seconds=args.max_seconds)
+                                per_family=args.per_family, max_seconds=args.max_seconds,
+                                **({"vary": tuple(args.vary.split(","))} if args.vary else {}))
             summary = augment(args.src, args.out, cfg, workers=args.workers, ray_address=args.ray)
             summary = summary.to_dict()
     except SimDiffError as exc:

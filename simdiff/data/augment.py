@@ -3,7 +3,7 @@
 Every source clip (HumanML3D layout: the built-in library or HumanML3D itself) is replayed by the physics
 projection in its canonical frame under one environment (``binary``: Earth, no wind) or ``conditions``
 environments (``diverse``: g_z ~ U[-20,-1] with no wind, or w_x or w_y ~ U[-10,10] N with g = -9.81, one parameter
-changed at a time, as in the paper). A rollout is kept when it is ``tracked`` (no fall, root-relative error
+changed at a time, as in the paper; ``vary`` narrows which, to add data where a model is thin, e.g. wind on walks). A rollout is kept when it is ``tracked`` (no fall, root-relative error
 within limits; the global ``success`` would reject the very drift and flight the data must teach) and its
 d_L2 <= ``dl2_max`` on Mean/Std-normalised features (``dl2_space="raw"`` uses raw features).
 
@@ -12,7 +12,9 @@ the source's captions and a ``phi/<id>.json``; the wind in phi is turned by the 
 always refers to the stored clip's frame. Work units (clip, condition) are grouped in shards and run in a local
 process pool or on Ray; each finished unit leaves a record in ``progress/``, so an interrupted run resumes where
 it stopped, and each unit's seed depends only on (seed, clip id, condition index), so results do not depend on
-scheduling. Mean/Std are the source's: the frozen backbone keeps the statistics it was trained with.
+scheduling. Mean/Std are the source's: the frozen backbone keeps the statistics it was trained with. A run with
+``seed`` other than 0 names its clips ``<id>_s<seed>_<k>`` (seed 0: ``<id>_<k>``), so two runs over the same source
+clips (another seed, other environments) merge without a clash.
 """
 from __future__ import annotations
 
@@ -45,6 +47,8 @@ GRAVITY_BINS = (-20.0, -15.0, -10.0, -5.0, -1.0)
 WIND_BINS = (-10.0, -5.0, 0.0, 5.0, 10.0)
 LOW_KEEP_RATE = 0.5  # bins keeping fewer rollouts than this are flagged in the summary
 PROGRESS_DIR = "progress"
+#: The parameters the diverse setting changes, one per environment (the paper's three, in this order).
+VARIED = ("gravity", "wind_x", "wind_y")
 
 
 @dataclasses.dataclass(frozen=True)
@@ -61,6 +65,7 @@ class AugmentConfig:
     per_family: int | None = None  # the first N clips (by id) of each family per split, before max_seconds
     max_seconds: float | None = None  # skip source clips longer than this
     shard_size: int = 4  # work units per task
+    vary: tuple[str, ...] = VARIED  # diverse: the parameters an environment may change (each equally likely)
 
     def __post_init__(self) -> None:
         problems = []
@@ -82,6 +87,10 @@ class AugmentConfig:
             problems.append(f"per_family: expected >= 1, got {self.per_family}")
         if self.max_seconds is not None and not self.max_seconds > 0:
             problems.append(f"max_seconds: expected > 0, got {self.max_seconds}")
+        if not self.vary or len(set(self.vary)) != len(self.vary) or not set(self.vary) <= set(VARIED):
+            problems.append(f"vary: expected distinct names among {', '.join(VARIED)}, got {list(self.vary)}")
+        elif self.setting == "binary" and tuple(self.vary) != VARIED:
+            problems.append("vary: the binary setting varies nothing (Earth, no wind); use --setting diverse")
         if problems:
             raise ConfigError("; ".join(problems))
 
@@ -100,10 +109,12 @@ class Unit:
     wind: tuple[float, float]
     seed: int
     varied: str  # "earth", "gravity", "wind_x" or "wind_y"
+    series: int = 0  # the run's seed: a run with another seed names its clips apart
 
     @property
     def out_id(self) -> str:
-        return self.source_id if self.varied == "earth" else f"{self.source_id}_{self.k:02d}"
+        base = self.source_id if self.series == 0 else f"{self.source_id}_s{self.series}"
+        return base if self.varied == "earth" else f"{base}_{self.k:02d}"
 
     @property
     def env_bin(self) -> str:
@@ -123,14 +134,16 @@ def sample_units(source_id: str, cfg: AugmentConfig) -> list[Unit]:
         rng = np.random.default_rng([cfg.seed, key, k])
         seed = int(rng.integers(2**31))
         if cfg.setting == "binary":
-            units.append(Unit(source_id, k, EARTH, (0.0, 0.0), seed, "earth"))
+            units.append(Unit(source_id, k, EARTH, (0.0, 0.0), seed, "earth", cfg.seed))
             continue
-        varied = ("gravity", "wind_x", "wind_y")[int(rng.integers(3))]
+        varied = cfg.vary[int(rng.integers(len(cfg.vary)))]  # the default draws as it always has
         if varied == "gravity":
-            units.append(Unit(source_id, k, round(float(rng.uniform(*GRAVITY_RANGE)), 4), (0.0, 0.0), seed, varied))
+            units.append(Unit(source_id, k, round(float(rng.uniform(*GRAVITY_RANGE)), 4), (0.0, 0.0), seed, varied,
+                              cfg.seed))
         else:
             w = round(float(rng.uniform(*WIND_RANGE)), 4)
-            units.append(Unit(source_id, k, EARTH, (w, 0.0) if varied == "wind_x" else (0.0, w), seed, varied))
+            units.append(Unit(source_id, k, EARTH, (w, 0.0) if varied == "wind_x" else (0.0, w), seed, varied,
+                              cfg.seed))
     return units
 
 
@@ -352,7 +365,10 @@ def augment(src: str | Path, out: str | Path, cfg: AugmentConfig, *, workers: in
     out.mkdir(parents=True, exist_ok=True)
     settings_file = out / "augment_config.json"
     wanted = dataclasses.asdict(cfg)
-    if settings_file.is_file() and json.loads(settings_file.read_text()) != json.loads(json.dumps(wanted)):
+    # a folder started before a field existed ran with that field's default
+    started = {**json.loads(json.dumps(dataclasses.asdict(AugmentConfig()))), **json.loads(settings_file.read_text())
+               } if settings_file.is_file() else None
+    if started is not None and started != json.loads(json.dumps(wanted)):
         raise ConfigError(f"{settings_file}: {out} was started with other settings; use a new --out or the same options")
     folder.write_json(settings_file, wanted)
     units = [u for i in all_ids for u in sample_units(i, cfg)]

@@ -37,6 +37,35 @@ def test_diverse_setting_changes_one_parameter_at_a_time():
     assert len({u.env_bin for u in units}) == 12  # 4 gravity bins + 4 + 4 wind bins
 
 
+def test_the_default_draws_are_those_every_earlier_dataset_was_made_with():
+    """Adding ``vary`` changed no environment, seed or id of the default (these are the values before it)."""
+    units = sample_units("000007", AugmentConfig(setting="diverse", conditions=4))
+    assert [(u.out_id, u.varied, u.gravity, u.wind, u.seed) for u in units] == [
+        ("000007_00", "wind_y", -9.81, (0.0, 7.2004), 399114439),
+        ("000007_01", "wind_y", -9.81, (0.0, -6.7362), 1780473870),
+        ("000007_02", "wind_y", -9.81, (0.0, 9.6256), 1600800390),
+        ("000007_03", "gravity", -1.3697, (0.0, 0.0), 991482969)]
+
+
+def test_vary_narrows_the_changed_parameter_and_another_seed_names_its_clips_apart():
+    wind = sample_units("000007", AugmentConfig(setting="diverse", conditions=200, vary=("wind_x", "wind_y")))
+    assert {u.varied for u in wind} == {"wind_x", "wind_y"} and all(u.gravity == -9.81 for u in wind)
+    only_x = sample_units("000007", AugmentConfig(setting="diverse", conditions=20, vary=("wind_x",)))
+    assert {u.varied for u in only_x} == {"wind_x"}
+    first = sample_units("000007", AugmentConfig(setting="diverse", conditions=4))
+    second = sample_units("000007", AugmentConfig(setting="diverse", conditions=4, seed=3))
+    assert [u.out_id for u in second] == ["000007_s3_00", "000007_s3_01", "000007_s3_02", "000007_s3_03"]
+    assert not {u.out_id for u in first} & {u.out_id for u in second}  # the two runs merge
+    (earth,) = sample_units("000007", AugmentConfig(setting="binary", seed=3))
+    assert earth.out_id == "000007_s3"
+    for bad, match in (((), "vary: expected distinct"), (("wind",), "vary: expected distinct"),
+                       (("gravity", "gravity"), "vary: expected distinct")):
+        with pytest.raises(ConfigError, match=match):
+            AugmentConfig(setting="diverse", vary=bad)
+    with pytest.raises(ConfigError, match="binary setting varies nothing"):
+        AugmentConfig(setting="binary", vary=("wind_x",))
+
+
 def test_config_errors_list_every_problem():
     with pytest.raises(ConfigError, match="setting.*mode"):
         AugmentConfig(setting="mars", mode="slow")
@@ -101,6 +130,12 @@ def test_binary_augmentation_end_to_end_and_resume(source, tmp_path):
     assert json.loads(record.read_text())["d_l2"] == before["d_l2"]
     with pytest.raises(ConfigError, match="other settings"):
         augment(source, out, AugmentConfig(setting="binary", mode="quality"), workers=1, progress=False)
+    # a folder started before ``vary`` existed has no such key in its settings: it ran with the default, resumes
+    settings = out / "augment_config.json"
+    started = json.loads(settings.read_text())
+    del started["vary"]
+    settings.write_text(json.dumps(started))
+    assert augment(source, out, cfg, workers=1, progress=False).resumed == 3
 
 
 def test_bad_sources(tmp_path, source):
@@ -144,6 +179,10 @@ def test_cli_reports_bad_input_without_a_traceback(tmp_path, capsys):
 
     assert main(["augment", str(tmp_path / "missing"), "--out", str(tmp_path / "o"), "--setting", "binary"]) == 2
     assert "does not exist" in capsys.readouterr().err
+    assert main(["augment", str(tmp_path / "missing"), "--out", str(tmp_path / "o"), "--setting", "diverse",
+                 "--vary", "wind_x,wind"]) == 2
+    assert "vary: expected distinct names among gravity, wind_x, wind_y, got ['wind_x', 'wind']" in \
+        capsys.readouterr().err
 
 
 def test_a_clip_the_simulator_refuses_is_counted_not_fatal(source, tmp_path):
