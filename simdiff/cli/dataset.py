@@ -90,7 +90,7 @@ def main(argv: list[str] | None = None) -> int:
                                 splits=tuple(args.split) if args.split else None, limit=args.limit,
                                 families=tuple(args.families.split(",")) if args.families else None,
                                 per_family=args.per_family, max_seconds=args.max_seconds,
-                                **({"vary": tuple(args.vary.split(","))} if args.vary else {}))
+                                **({"vary": tuple(args.vary.split(","))} if args.vary is not None else {}))
             summary = augment(args.src, args.out, cfg, workers=args.workers, ray_address=args.ray)
             summary = summary.to_dict()
     except SimDiffError as exc:
