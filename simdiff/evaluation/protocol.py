@@ -227,8 +227,7 @@ class Generator:
 
     def __init__(self, loaded: Any, guidance: float = 2.5, chunk: int = 8, *, workers: Any = None,
                  physics_threads: int | None = None, variants: dict[str, Any] | None = None) -> None:
-        self.loaded = loaded
-        self.models: dict[str | None, Any] = {None: loaded, **(variants or {})}
+        self.models: dict[str | None, Any] = {None: loaded, **(variants or {})}  # None: the main model
         self.guidance = guidance
         self.chunk = chunk
         self.workers = workers
