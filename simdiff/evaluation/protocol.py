@@ -949,6 +949,29 @@ def run_evaluation(model: Any = None, data: str | Path = "datasets/library", con
     return results
 
 
+def measure_response(model: Any = None, data: str | Path = "datasets/library", config: EvalConfig | None = None,
+                     progress: Callable[[str], Any] | None = None, workers: int = 1) -> dict[str, Any]:
+    """The report's environment-response section alone: pelvis apex against gravity, drift against wind, the
+    unseen combination. The same prompts, seeds and noise as :func:`run_evaluation` with the same ``config``,
+    so the numbers equal that report's; about a minute at full sizes with two workers, against the report's
+    hour, for comparing adapter checkpoints (``examples/recipes/compare_response.py``)."""
+    from simdiff.generation import LoadedModel, load_model
+
+    if isinstance(workers, bool) or not isinstance(workers, int) or workers < 1:
+        raise ConfigError(f"workers: expected an integer >= 1, got {workers!r}")
+    config = config or EvalConfig.full()
+    loaded = model if isinstance(model, LoadedModel) else load_model(model)
+    with contextlib.ExitStack() as stack:
+        pool = None
+        if workers > 1:
+            from simdiff.evaluation.parallel import Workers
+
+            pool = stack.enter_context(Workers(loaded, config.guidance, config.chunk, workers,
+                                               torch.get_num_threads()))
+        # The response reads no text-motion metric, so no evaluator is loaded.
+        return _Run(loaded, Path(data), config, None, progress, workers=pool).response()
+
+
 def _check_categorical(loaded: Any, variant: Any) -> None:
     """Refuse a ``categorical`` variant that is not one, or beside a model that already is."""
     def encoder(m: Any) -> str | None:

@@ -13,18 +13,20 @@ import pytest
 from PIL import Image
 
 from simdiff.errors import ConfigError
-from simdiff.evaluation.protocol import EvalConfig, EvalResults, Generator, run_evaluation
+from simdiff.evaluation.protocol import EvalConfig, EvalResults, Generator, measure_response, run_evaluation
 from simdiff.evaluation.report import REPORT_FILE, RESULTS_FILE, write_report
 
 ALPHAS = (0.1, 1.0)
 pytestmark = pytest.mark.usefixtures("one_thread")
 
 
+CONFIG = EvalConfig.quick(physdiff_samples=1, tracked_samples=1, alphas=ALPHAS, response_seeds=2, chunk=32,
+                          first_sample=False)
+
+
 @pytest.fixture(scope="module")
 def report(tiny_model, tiny_library, tmp_path_factory):
-    config = EvalConfig.quick(physdiff_samples=1, tracked_samples=1, alphas=ALPHAS, response_seeds=2,
-                              chunk=32, first_sample=False)
-    results = run_evaluation(tiny_model, tiny_library, config)
+    results = run_evaluation(tiny_model, tiny_library, CONFIG)
     out = tmp_path_factory.mktemp("report")
     return results, write_report(results, out, command="simdiff-eval --quick (test)")
 
@@ -101,6 +103,14 @@ def test_environment_response_and_timing_are_complete_and_finite(report):
         assert _finite(timing["ratios"][sampler]["physdiff/simdiff"])
     # 1000 steps extrapolated from 5 cost far more than 50 DDIM steps
     assert timing["per_sample_s"]["ddpm1000"]["backbone"] > 5 * timing["per_sample_s"]["ddim50"]["backbone"]
+
+
+def test_the_response_alone_equals_the_reports_section(report, tiny_model, tiny_library):
+    """measure_response (compare_response.py's minute) gives the numbers the full report prints, seed for seed."""
+    results, _ = report
+    assert measure_response(tiny_model, tiny_library, CONFIG) == results.response
+    with pytest.raises(ConfigError, match="workers"):
+        measure_response(tiny_model, tiny_library, CONFIG, workers=0)
 
 
 def test_results_json_round_trips_to_the_same_page(report, tmp_path):
@@ -274,7 +284,6 @@ def test_a_categorical_model_gets_no_environment_response(tiny_library, tmp_path
     response section says so instead of plotting samples that cannot differ."""
     import torch
 
-    from simdiff.evaluation.protocol import _Run
     from simdiff.generation import load_model
     from simdiff.model import AdapterConfig, BackboneConfig, SimDiffModel, save_checkpoint
 
@@ -284,9 +293,9 @@ def test_a_categorical_model_gets_no_environment_response(tiny_library, tmp_path
     model = SimDiffModel(cfg, AdapterConfig(sim_encoder="categorical", num_classes=1, default_alpha=1.0)).eval()
     stats = (np.load(tiny_library / "Mean.npy"), np.load(tiny_library / "Std.npy"))
     loaded = load_model(save_checkpoint(tmp_path / "binary" / "model.pt", model, stats=stats))
-    run = _Run(loaded, tiny_library, EvalConfig.quick(response_seeds=1), None, None)
-    assert run.response() == {"skipped": "a categorical (binary setting) model: its one class is 'tracked under "
-                                         "Earth', gravity and wind are not inputs"}
+    assert measure_response(loaded, tiny_library, EvalConfig.quick(response_seeds=1)) == {
+        "skipped": "a categorical (binary setting) model: its one class is 'tracked under Earth', gravity and wind "
+                   "are not inputs"}
 
 
 # ------------------------------------------------------------------------------------------- the categorical rows
