@@ -69,7 +69,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--resume", action="store_true",
                    help="go on from the parts an interrupted run of the same evaluation left in OUT/.partial")
     p.add_argument("--from-results", metavar="JSON", help="re-render OUT from a results.json; measure nothing")
-    p.add_argument("--threads", type=_positive, default=1, help="torch CPU threads per process (1: steadiest)")
+    p.add_argument("--threads", type=_positive, default=1, help="torch CPU threads per process (1: steadiest); the timing section gives every method all cores")
     p.add_argument("--workers", type=_positive,
                    help="processes to sample and project in (default: one per --threads cores; 1: all in this one)")
     return p

@@ -84,6 +84,9 @@ class EvalConfig:
     timing_repeats: int = 3
     timing_ddpm_steps: int = 20  # ddpm1000 time = this many real steps, scaled to 1000
     timing_seconds: float = 6.0
+    # Torch and MuJoCo threads of the timing section; 0: every usable core. Each method gets the same cores: with
+    # the network on --threads (1) and the projections on their mode's 2 rollout threads, PhysDiff had more.
+    timing_threads: int = 0
     guidance: float = 2.5
     chunk: int = 8
     seed: int = 0
@@ -99,6 +102,8 @@ class EvalConfig:
             value = getattr(self, name)
             if isinstance(value, bool) or not isinstance(value, int) or value < 1:
                 problems.append(f"{name}: expected an integer >= 1, got {value!r}")
+        if isinstance(self.timing_threads, bool) or not isinstance(self.timing_threads, int) or self.timing_threads < 0:
+            problems.append(f"timing_threads: expected an integer >= 0 (0: every core), got {self.timing_threads!r}")
         if self.tracked_samples < 0:
             problems.append(f"tracked_samples: expected >= 0, got {self.tracked_samples!r}")
         if self.samples % tm.R_PRECISION_BATCH:
@@ -839,14 +844,25 @@ class _Run:
 
     # ---------------------------------------------------------------------------------- timing
     def timing(self) -> dict[str, Any]:
-        """Seconds per sample at batch 1, every method in each repeat (order rotated), medians over repeats."""
+        """Seconds per sample at batch 1, every method in each repeat (order rotated), medians over repeats; every
+        method here, on the same ``timing_threads`` cores (torch for the networks, MuJoCo for the projections)."""
+        from simdiff.evaluation.parallel import usable_cores
+
+        threads = self.cfg.timing_threads or usable_cores()
+        before = torch.get_num_threads()
+        torch.set_num_threads(threads)
+        try:
+            return self._timing(Generator(self.loaded, self.cfg.guidance, self.cfg.chunk, physics_threads=threads))
+        finally:
+            torch.set_num_threads(before)
+
+    def _timing(self, gen: Generator) -> dict[str, Any]:
         cfg = self.cfg
         frames = round(cfg.timing_seconds * 20)
         k = cfg.timing_ddpm_steps
         alpha = self.simdiff_alpha
         runs: dict[str, list[float]] = {}
         projections: list[float] = []
-        skipped = self.gen.skipped_projections
         # The text encoder loads on first use, and with workers this process has not used it yet: load it now, or
         # the first method timed pays for it (with one repeat, --quick, that decided the ddim50 ratio).
         self.loaded.text_encoder.encode([TIMING_PROMPT])
@@ -859,8 +875,8 @@ class _Run:
             self.progress(f"timing: repeat {rep + 1}/{cfg.timing_repeats}")
             for m in methods[rep % len(methods):] + methods[: rep % len(methods)]:
                 name, sampler, a, phys = m
-                _, wall, proj = self.gen.run_chunk([TIMING_PROMPT], [frames], sampler, a, cfg.seed + rep,
-                                                   physdiff=cfg.projection_mode if phys else None)
+                _, wall, proj = gen.run_chunk([TIMING_PROMPT], [frames], sampler, a, cfg.seed + rep,
+                                              physdiff=cfg.projection_mode if phys else None)
                 runs.setdefault(f"{name} {sampler}", []).append(wall)
                 if phys:
                     projections.append(proj)
@@ -881,8 +897,8 @@ class _Run:
                 ratios[sampler]["simdiff/backbone"] = t["simdiff"] / t["backbone"]
         return {"frames": frames, "prompt": TIMING_PROMPT, "repeats": cfg.timing_repeats, "ddpm_steps_timed": k,
                 "projection_mode": cfg.projection_mode, "projection_s_per_sample": proj,
-                "projections_refused": self.gen.skipped_projections - skipped, "raw_s": runs,
-                "per_sample_s": per_sample, "ratios": ratios, "torch_threads": torch.get_num_threads()}
+                "projections_refused": gen.skipped_projections, "raw_s": runs, "per_sample_s": per_sample,
+                "ratios": ratios, "torch_threads": torch.get_num_threads(), "physics_threads": gen.physics_threads}
 
 
 def first_sample_seconds(model: Any) -> float:

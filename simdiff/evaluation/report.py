@@ -445,7 +445,7 @@ def write_report(results: EvalResults, out_dir: str | Path, command: str = "simd
     t = results.timing
     lines += ["## Inference time per sample (batch 1)", "",
               f"{t['frames']} frames, {t['prompt']!r}, guidance {cfg.guidance:g}, fp32, {t['torch_threads']} torch "
-              f"thread(s); each of {t['repeats']} repeat(s) runs every method once, back to back (order rotated), "
+              f"thread(s){_physics_threads(t)}; each of {t['repeats']} repeat(s) runs every method once, back to back (order rotated), "
               "and the table shows medians, so the ratios are measured side by side on the same (shared, noisy) "
               f"machine. ddpm1000 is extrapolated: {t['ddpm_steps_timed']} real steps of a respaced DDPM chain "
               "(the same network call per step) scaled to 1000, and PhysDiff's ddpm1000 time is the backbone's "
@@ -462,6 +462,13 @@ def write_report(results: EvalResults, out_dir: str | Path, command: str = "simd
     path = out / REPORT_FILE
     path.write_text("\n".join(lines))
     return path
+
+
+def _physics_threads(timing: dict[str, Any]) -> str:
+    """The projections' rollout threads, where the results record them (runs before 2026-12-18 did not: their
+    projections ran on their mode's 2 threads, their networks on the torch threads shown)."""
+    n = timing.get("physics_threads")
+    return "" if n is None else f" and {n} MuJoCo rollout thread(s) (every method on the same cores)"
 
 
 def _jsonable(obj: Any) -> Any:

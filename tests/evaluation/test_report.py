@@ -10,9 +10,11 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+import torch
 from PIL import Image
 
 from simdiff.errors import ConfigError
+from simdiff.evaluation.parallel import usable_cores
 from simdiff.evaluation.protocol import EvalConfig, EvalResults, Generator, measure_response, run_evaluation
 from simdiff.evaluation.report import REPORT_FILE, RESULTS_FILE, write_report
 
@@ -101,6 +103,9 @@ def test_environment_response_and_timing_are_complete_and_finite(report):
         t = timing["per_sample_s"][sampler]
         assert all(_finite(t[m]) and t[m] > 0 for m in ("backbone", "simdiff", "physdiff"))
         assert _finite(timing["ratios"][sampler]["physdiff/simdiff"])
+    # every method timed on the same cores, all of them, and the caller's torch threads given back afterwards
+    assert timing["torch_threads"] == timing["physics_threads"] == usable_cores()
+    assert torch.get_num_threads() == 1
     # 1000 steps extrapolated from 5 cost far more than 50 DDIM steps
     assert timing["per_sample_s"]["ddpm1000"]["backbone"] > 5 * timing["per_sample_s"]["ddim50"]["backbone"]
 
@@ -178,6 +183,8 @@ def test_config_refuses_bad_sizes():
         EvalConfig(samples=40)
     with pytest.raises(ConfigError, match="samplers"):
         EvalConfig(samplers=("ddim25",))
+    with pytest.raises(ConfigError, match="timing_threads"):
+        EvalConfig(timing_threads=-1)
 
 
 def test_cli_help_and_usage_errors(capsys, tmp_path):
