@@ -931,15 +931,12 @@ def run_evaluation(model: Any = None, data: str | Path = "datasets/library", con
     already there (of the same configuration, model and data) are taken instead of measured again. The timing
     section is one part: its ratios are always measured side by side in one go.
     """
-    from simdiff.generation import LoadedModel, load_model
-
-    if isinstance(workers, bool) or not isinstance(workers, int) or workers < 1:
-        raise ConfigError(f"workers: expected an integer >= 1, got {workers!r}")
+    _check_workers(workers)
     config = config or EvalConfig.full()
-    loaded = model if isinstance(model, LoadedModel) else load_model(model)
+    loaded = _loaded(model)
     variant = None
     if categorical is not None:
-        variant = categorical if isinstance(categorical, LoadedModel) else load_model(categorical)
+        variant = _loaded(categorical)
         _check_categorical(loaded, variant)
     if evaluator is None:
         from simdiff.evaluation.evaluator import load_evaluator
@@ -952,14 +949,7 @@ def run_evaluation(model: Any = None, data: str | Path = "datasets/library", con
         if variant is not None:  # only then: a one-model run's parts keep the fingerprint they always had
             fingerprint["categorical"] = {"model": variant.name, "meta": variant.checkpoint.meta}
         store = _Parts(Path(parts), fingerprint, resume)
-    with contextlib.ExitStack() as stack:
-        pool = None
-        if workers > 1:
-            from simdiff.evaluation.parallel import Workers
-
-            pool = stack.enter_context(Workers(loaded, config.guidance, config.chunk, workers,
-                                               torch.get_num_threads(),
-                                               variants=None if variant is None else {CATEGORICAL: variant}))
+    with _pool(loaded, config, workers, None if variant is None else {CATEGORICAL: variant}) as pool:
         results = _evaluate(loaded, model, Path(data), config, evaluator, progress, store, pool, variant)
     results.machine["workers"] = workers
     return results
@@ -971,21 +961,36 @@ def measure_response(model: Any = None, data: str | Path = "datasets/library", c
     unseen combination. The same prompts, seeds and noise as :func:`run_evaluation` with the same ``config``,
     so the numbers equal that report's; about a minute at full sizes with two workers, against the report's
     hour, for comparing adapter checkpoints (``examples/recipes/compare_response.py``)."""
-    from simdiff.generation import LoadedModel, load_model
-
-    if isinstance(workers, bool) or not isinstance(workers, int) or workers < 1:
-        raise ConfigError(f"workers: expected an integer >= 1, got {workers!r}")
+    _check_workers(workers)
     config = config or EvalConfig.full()
-    loaded = model if isinstance(model, LoadedModel) else load_model(model)
-    with contextlib.ExitStack() as stack:
-        pool = None
-        if workers > 1:
-            from simdiff.evaluation.parallel import Workers
-
-            pool = stack.enter_context(Workers(loaded, config.guidance, config.chunk, workers,
-                                               torch.get_num_threads()))
+    loaded = _loaded(model)
+    with _pool(loaded, config, workers) as pool:
         # The response reads no text-motion metric, so no evaluator is loaded.
         return _Run(loaded, Path(data), config, None, progress, workers=pool).response()
+
+
+def _loaded(model: Any) -> Any:
+    """A LoadedModel as it is, anything else (name, path, None) through ``load_model``."""
+    from simdiff.generation import LoadedModel, load_model
+
+    return model if isinstance(model, LoadedModel) else load_model(model)
+
+
+def _check_workers(workers: Any) -> None:
+    if isinstance(workers, bool) or not isinstance(workers, int) or workers < 1:
+        raise ConfigError(f"workers: expected an integer >= 1, got {workers!r}")
+
+
+@contextlib.contextmanager
+def _pool(loaded: Any, config: EvalConfig, workers: int, variants: dict[str, Any] | None = None) -> Any:
+    """Worker processes for ``workers`` > 1 (each with this process's torch threads), closed on exit; None for 1."""
+    if workers == 1:
+        yield None
+        return
+    from simdiff.evaluation.parallel import Workers
+
+    with Workers(loaded, config.guidance, config.chunk, workers, torch.get_num_threads(), variants=variants) as pool:
+        yield pool
 
 
 def _check_categorical(loaded: Any, variant: Any) -> None:
