@@ -53,6 +53,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--friction", type=float, default=1.0, help="ground friction coefficient (default 1)")
     p.add_argument("--mode", choices=("quality", "fast"), default="quality")
     p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--retime-flights", action="store_true",
+                   help="under gravity weaker than Earth's, let each flight last as long as its take-off carries it")
     p.add_argument("--formats", type=_formats, default=FORMATS, help="comma list of npz,bvh,usd (default all)")
     p.add_argument("--stats-dir", type=Path, help="folder with Mean.npy/Std.npy for d_l2 (default: raw features)")
     p.add_argument("--no-filmstrip", action="store_true", help="skip filmstrip.png")
@@ -81,16 +83,17 @@ def _load(path: Path):
 
 def project_file(path: Path, out: Path, *, gravity: float = -9.81, wind: tuple[float, float] = (0.0, 0.0),
                  friction: float = 1.0, mode: str = "quality", seed: int = 0, formats: Sequence[str] = FORMATS,
-                 stats_dir: Path | None = None, filmstrip: bool = True) -> dict[str, Any]:
+                 stats_dir: Path | None = None, filmstrip: bool = True, retime_flights: bool = False) -> dict[str, Any]:
     """The library call behind the CLI: load, simulate, write outputs into ``out``; returns the report dict."""
     from simdiff.physics import Environment, project
 
     env = Environment(gravity=gravity, wind=wind, friction=friction)
     motion = _load(path)
-    result = project(motion.joints, env, mode=mode, seed=seed, stats=stats_dir)
+    result = project(motion.joints, env, mode=mode, seed=seed, stats=stats_dir, retime_flights=retime_flights)
     simulated = motion.replace(joints=result.joints, features=None, rotations=None, root=None, gravity=env.gravity,
                                wind=env.wind, seed=seed,
-                               meta={**motion.meta, "physics": {"source": str(path), "mode": mode}})
+                               meta={**motion.meta, "physics": {"source": str(path), "mode": mode,
+                                                                "retime_flights": retime_flights}})
     out.mkdir(parents=True, exist_ok=True)
     written = []
     if formats:
@@ -119,7 +122,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     try:
         report = project_file(args.motion, args.out, gravity=args.gravity, wind=args.wind, friction=args.friction,
                               mode=args.mode, seed=args.seed, formats=args.formats, stats_dir=args.stats_dir,
-                              filmstrip=not args.no_filmstrip)
+                              filmstrip=not args.no_filmstrip, retime_flights=args.retime_flights)
     except (SimDiffError, OSError) as exc:
         print(f"simdiff-project: {exc}", file=sys.stderr)
         return 2

@@ -2,8 +2,9 @@
 
 Public API: :class:`Environment` (validated physical parameters), :func:`project` (motion -> :class:`Projection`).
 Modules: ``frames`` (the one HumanML3D Y-up <-> MuJoCo Z-up conversion), ``environment``, ``wind`` (how wind
-becomes forces), ``humanoid`` (MJCF built per motion), ``retarget`` (floor fit + IK), ``controller`` (PD servos +
-predictive-sampling MPC), ``projection``, ``filmstrip`` (headless pictures). See docs/physics.md.
+becomes forces), ``humanoid`` (MJCF built per motion), ``retarget`` (floor fit + IK), ``retime`` (flights as long
+as a weaker gravity makes them; opt-in), ``controller`` (PD servos + predictive-sampling MPC), ``projection``,
+``filmstrip`` (headless pictures). See docs/physics.md.
 """
 from __future__ import annotations
 

@@ -31,7 +31,7 @@ import mujoco.rollout
 import numpy as np
 from scipy.ndimage import gaussian_filter1d
 
-from simdiff.physics.environment import EARTH_GRAVITY, Environment
+from simdiff.physics.environment import Environment
 from simdiff.physics.humanoid import Humanoid
 from simdiff.physics.retarget import Reference
 from simdiff.skeleton import FPS
@@ -251,7 +251,8 @@ def flight_targets(ref: Reference, gravity: float, dt: float) -> np.ndarray:
 
     A jump recorded on Earth is ballistic under Earth's gravity. Under another gravity the same push-off carries the
     centre of mass along ``z0 + v0 tau + g tau^2 / 2``: higher and longer on the Moon, lower under strong gravity.
-    ``v0`` is the take-off velocity that best explains the recorded flight under Earth's gravity (least squares,
+    ``v0`` is the take-off velocity that best explains the recorded flight under the gravity it was performed in
+    (``ref.flight_gravity``: Earth's, or the environment's when the projection retimed the flights; least squares,
     steadier than a finite difference at the detected take-off). The centroid target is the recorded centroid
     moved with that arc (the limbs keep their recorded motion about the centre of mass). Aiming at the recorded arc
     instead made the planner push harder under strong gravity to reach it, so the apex stopped following g.
@@ -265,7 +266,7 @@ def flight_targets(ref: Reference, gravity: float, dt: float) -> np.ndarray:
         tau = (np.arange(start, stop) - t0) * dt
         if not tau @ tau:  # a clip that starts in the air for one step: nothing to fit
             continue
-        v0 = float(tau @ (com[start:stop] - com[t0] - 0.5 * EARTH_GRAVITY * tau ** 2) / (tau @ tau))
+        v0 = float(tau @ (com[start:stop] - com[t0] - 0.5 * ref.flight_gravity * tau ** 2) / (tau @ tau))
         z[start:stop] += com[t0] + v0 * tau + 0.5 * gravity * tau ** 2 - com[start:stop]
     return z
 

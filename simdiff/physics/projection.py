@@ -6,9 +6,14 @@ a verdict. Bad input (NaN, wrong shape, < 2 frames, teleporting root, impossible
 environment) raises; for any well-formed motion ``project`` never raises: a fall, divergence, NaN state or a
 failure inside the simulator returns ``success = tracked = False`` with a ``reason``.
 
-Judgement (PHC / humenv): ``success`` = no fall and the global mean joint error <= 0.5 m at every frame;
-``tracked`` = no fall and the root-relative mean joint error <= 0.5 m at every frame (for changed environments
-and dataset filtering, since lower gravity or wind *should* move the body away from the reference). Frames
+With ``retime_flights=True`` and a gravity weaker than Earth's, the controller tracks the recording with its
+flights retimed (as long as the same take-off flies there, ``simdiff.physics.retime``).
+
+Judgement (PHC / humenv): ``success`` = no fall and the global mean joint error against the input <= 0.5 m at
+every frame; ``tracked`` = no fall and the root-relative mean joint error <= 0.5 m at every frame against the
+reference the controller tracked (the input, or its retimed flights), for changed environments and dataset
+filtering, since lower gravity or wind *should* move the body away from the recording. ``mpjpe_rootrel_mm`` and
+``d_l2`` compare with that reference too; ``mpjpe_mm`` with the input. Frames
 dropped as capture glitches (a leading or trailing frame that jumps, see ``retarget.valid_span``) are excluded
 from the errors and repeat their nearest simulated frame in ``joints``.
 
@@ -30,17 +35,18 @@ import numpy as np
 
 from simdiff.errors import ConfigError, InvalidEnvironmentError, InvalidMotionError
 from simdiff.physics.controller import MODES, ControllerConfig, track
-from simdiff.physics.environment import Environment
+from simdiff.physics.environment import EARTH_GRAVITY, Environment
 from simdiff.physics.frames import from_mujoco
 from simdiff.physics.humanoid import BodyMeasure, build_humanoid
 from simdiff.physics.retarget import fit_floor, retarget, stance_flags, valid_span
+from simdiff.physics.retime import retime_flights as _retime_flights
 from simdiff.physics.wind import wind_vector
 from simdiff.skeleton import FPS, NUM_JOINTS, TEMPLATE_BONE_LENGTHS, bone_lengths
 
 log = logging.getLogger(__name__)
 
 ERROR_LIMIT = 0.5  # m, per-frame mean joint error allowed by success/tracked
-FALL_RATIO = 0.5  # fell when the pelvis is below this fraction of the reference's pelvis height
+FALL_RATIO = 0.5  # fell when the pelvis is below this fraction of the reference's pelvis height (above its feet)
 TELEPORT_SPEED = 12.0  # m/s of the root between two frames: faster than any sprint
 BONE_RATIO = (0.25, 3.0)  # median bone length relative to the template's
 BONE_WOBBLE = 0.5  # a bone whose length strays this far (relative) from its median in >10% of frames is broken
@@ -72,6 +78,8 @@ class Projection:
     simulated_frames: tuple[int, int] = (0, 0)
     mass_kg: float = 0.0
     windows: int = 1  # > 1: simulated as overlapping windows restarted from the reference (dataset use only)
+    retimed_flights: int = 0  # flights stretched for a gravity weaker than Earth's (simdiff.physics.retime)
+    retimed_s: float = 0.0  # the time they gained in all
 
     def to_dict(self) -> dict[str, Any]:
         """JSON-ready summary (everything but the joints)."""
@@ -192,7 +200,7 @@ def _track_windows(humanoid, ref, env, wind, cfg, seed: int, spans: list[tuple[i
 
 def project(joints: Any, env: Environment | None = None, mode: str = "quality", seed: int = 0, *,
             stats: Any = None, config: ControllerConfig | None = None, fps: float = FPS,
-            window: float | None = None, overlap: float = 0.5) -> Projection:
+            window: float | None = None, overlap: float = 0.5, retime_flights: bool = False) -> Projection:
     """Simulate ``joints`` (T, 22, 3), 20 fps, Y up, under ``env`` and return the physically plausible rollout.
 
     ``mode``: "quality" (24 samples replanned at 30 Hz) or "fast" (16 samples); ``config``
@@ -200,7 +208,10 @@ def project(joints: Any, env: Environment | None = None, mode: str = "quality", 
     ``window`` (seconds, dataset use only): simulate overlapping windows of that length, each started from the
     reference state at its start, cross-faded over ``overlap`` seconds. Each window is physical, the seams are not
     (the body is put back on the reference); use it to keep long clips for training data, never for verification.
-    Deterministic in (joints, env, mode/config, seed, window).
+    ``retime_flights``: under a gravity weaker than Earth's, track the recording with each flight as long as the
+    same take-off flies there (``simdiff.physics.retime``) instead of its recorded timing; off by default (see
+    docs/physics.md for what it changes).
+    Deterministic in (joints, env, mode/config, seed, window, retime_flights).
     """
     start = time.perf_counter()
     env = Environment() if env is None else env
@@ -218,8 +229,14 @@ def project(joints: Any, env: Environment | None = None, mode: str = "quality", 
     try:
         floor = fit_floor(clip, fps)
         flat = floor.flatten(clip)
-        humanoid = build_humanoid(BodyMeasure.from_joints(flat, stance_flags(flat, fps)), env)
-        ref = retarget(humanoid, clip, floor, env.steps_per_frame, fps)
+        stance = stance_flags(flat, fps)
+        humanoid = build_humanoid(BodyMeasure.from_joints(flat, stance), env)
+        flights = []
+        if retime_flights:
+            flat, flights = _retime_flights(flat, stance, env.gravity, fps)
+        target = floor.unflatten(flat) if flights else clip  # what the environment makes of the performance
+        ref = retarget(humanoid, target, floor, env.steps_per_frame, fps,
+                       flight_gravity=env.gravity if flights else EARTH_GRAVITY)
         spans = window_spans(len(clip), window, overlap, fps)
         rollout = _track_windows(humanoid, ref, env, wind_vector(clip, env.wind), cfg, seed, spans)
     except Exception as exc:  # the contract: a well-formed motion gets a report, never a crash
@@ -229,8 +246,11 @@ def project(joints: Any, env: Environment | None = None, mode: str = "quality", 
     if not np.isfinite(sim).all():
         return _failed(arr, "simulation produced non-finite joint positions", env, mode, seed, start)
     err = np.linalg.norm(sim - clip, axis=-1).mean(axis=-1)
-    err_rel = np.linalg.norm((sim - sim[:, :1]) - (clip - clip[:, :1]), axis=-1).mean(axis=-1)
-    fell_at = np.flatnonzero(rollout.pelvis_height < FALL_RATIO * ref.targets[:, 0, 2])
+    err_rel = np.linalg.norm((sim - sim[:, :1]) - (target - target[:, :1]), axis=-1).mean(axis=-1)
+    # The reference's pelvis above its own lowest joint: its height above the floor whenever a foot is down, and
+    # the standing height of its posture in flight (a body that lands earlier than the reference is not falling).
+    posture = ref.targets[:, 0, 2] - np.maximum(ref.targets[..., 2].min(axis=1), 0.0)
+    fell_at = np.flatnonzero(rollout.pelvis_height < FALL_RATIO * posture)
     fell = bool(fell_at.size)
     reasons = []
     if rollout.diverged:
@@ -249,7 +269,7 @@ def project(joints: Any, env: Environment | None = None, mode: str = "quality", 
     stats_arr = _load_stats(stats)
     d_l2 = None
     try:
-        d_l2 = feature_distance(clip, sim, stats_arr)
+        d_l2 = feature_distance(target, sim, stats_arr)
     except ImportError:  # the representation module is optional for physics alone
         log.warning("simdiff.motion unavailable: d_l2 not computed")
     wall = time.perf_counter() - start
@@ -261,4 +281,5 @@ def project(joints: Any, env: Environment | None = None, mode: str = "quality", 
         realtime_factor=(len(clip) - 1) / fps / wall, ik_error_mm=float(ref.ik_error.mean() * 1000),
         max_error_mm=float(err.max() * 1000), max_error_rootrel_mm=float(err_rel.max() * 1000),
         floor_slope=floor.slope, simulated_frames=(first, stop), mass_kg=humanoid.mass, windows=len(spans),
+        retimed_flights=len(flights), retimed_s=float(sum(f.retimed_s - f.recorded_s for f in flights)),
     )

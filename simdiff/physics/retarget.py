@@ -14,6 +14,7 @@ import dataclasses
 import mujoco
 import numpy as np
 
+from simdiff.physics.environment import EARTH_GRAVITY
 from simdiff.physics.frames import to_mujoco
 from simdiff.physics.humanoid import Humanoid
 from simdiff.skeleton import FPS
@@ -129,6 +130,7 @@ class Reference:
     com_sim: np.ndarray  # (N, 3)
     com_vel_sim: np.ndarray  # (N, 3)
     stance_sim: np.ndarray  # (N, 2) bool
+    flight_gravity: float = EARTH_GRAVITY  # its flights are ballistic under this (the environment's once retimed)
 
     @property
     def num_frames(self) -> int:
@@ -244,8 +246,13 @@ def _resample(values: np.ndarray, steps_per_frame: int) -> np.ndarray:
     return values[lo] * (1 - frac) + values[np.minimum(lo + 1, num - 1)] * frac
 
 
-def retarget(humanoid: Humanoid, joints: np.ndarray, floor: Floor, steps_per_frame: int, fps: float = FPS) -> Reference:
-    """Build the reference for ``joints`` (T, 22, 3) in the input's Y-up frame, on the given floor."""
+def retarget(humanoid: Humanoid, joints: np.ndarray, floor: Floor, steps_per_frame: int, fps: float = FPS,
+             flight_gravity: float = EARTH_GRAVITY) -> Reference:
+    """Build the reference for ``joints`` (T, 22, 3) in the input's Y-up frame, on the given floor.
+
+    ``flight_gravity``: the gravity its flights are ballistic under: Earth's for a recording, the environment's
+    for one retimed by :func:`simdiff.physics.retime.retime_flights`.
+    """
     flat = floor.flatten(joints)
     stance = stance_flags(flat, fps)
     targets = to_mujoco(flat)
@@ -262,5 +269,5 @@ def retarget(humanoid: Humanoid, joints: np.ndarray, floor: Floor, steps_per_fra
         hinge_qvel=_resample(qvel[:, humanoid.actuator_dofs], steps_per_frame),
         joints=_resample(targets, steps_per_frame),
         com_sim=_resample(com, steps_per_frame), com_vel_sim=_resample(com_vel, steps_per_frame),
-        stance_sim=stance_sim,
+        stance_sim=stance_sim, flight_gravity=float(flight_gravity),
     )

@@ -38,3 +38,13 @@ def test_bad_arguments_exit_2(short_clip, tmp_path, capsys):
     assert "gravity" in capsys.readouterr().err
     with pytest.raises(SystemExit):
         main([str(short_clip), "--wind", "3", "--out", str(tmp_path / "x")])
+
+
+def test_retime_flights_reaches_the_report(tmp_path):
+    out = tmp_path / "moon"
+    jump = shared_path("mocap", "joints22", "deepmimic_jump_joints22.npy")
+    code = main([str(jump), "--gravity", "-1.62", "--mode", "fast", "--formats", "npz", "--no-filmstrip",
+                 "--retime-flights", "--out", str(out), "--allow-failure"])
+    assert code == 0
+    report = json.loads((out / "report.json").read_text())
+    assert report["retimed_flights"] == 1 and report["retimed_s"] > 1.5
