@@ -52,6 +52,9 @@ def _parser() -> argparse.ArgumentParser:
     aug.add_argument("--vary", default=None, metavar="P,Q",
                      help="diverse setting: the parameters an environment may change, among gravity,wind_x,wind_y "
                           "(default all three, one at a time, as in the paper)")
+    aug.add_argument("--retime-flights", action="store_true",
+                     help="under gravity weaker than Earth's, let each flight last as long as its take-off carries it "
+                          "(simdiff.physics.retime)")
     aug.add_argument("--workers", type=int, default=None, help="local processes (default: CPU count)")
     aug.add_argument("--ray", nargs="?", const="local", default=None, metavar="ADDRESS",
                      help="run on a Ray cluster at ADDRESS (without ADDRESS: the local Ray, started if none runs)")
@@ -90,6 +93,7 @@ def main(argv: list[str] | None = None) -> int:
                                 splits=tuple(args.split) if args.split else None, limit=args.limit,
                                 families=tuple(args.families.split(",")) if args.families else None,
                                 per_family=args.per_family, max_seconds=args.max_seconds,
+                                retime_flights=args.retime_flights,
                                 **({"vary": tuple(args.vary.split(","))} if args.vary is not None else {}))
             summary = augment(args.src, args.out, cfg, workers=args.workers, ray_address=args.ray)
             summary = summary.to_dict()

@@ -66,6 +66,7 @@ class AugmentConfig:
     max_seconds: float | None = None  # skip source clips longer than this
     shard_size: int = 4  # work units per task
     vary: tuple[str, ...] = VARIED  # diverse: the parameters an environment may change (each equally likely)
+    retime_flights: bool = False  # project(..., retime_flights=True): flights as long as a weaker gravity makes them
 
     def __post_init__(self) -> None:
         problems = []
@@ -193,7 +194,7 @@ def run_unit(src: Path, out: Path, unit: Unit, cfg: AugmentConfig, family: str) 
         joints = canonicalize(_load_source_joints(src, unit.source_id))
         stats = folder.load_stats_files(src) if cfg.dl2_space == "normalised" else None
         env = Environment(gravity=unit.gravity, wind=unit.wind)
-        proj = project(joints, env, mode=cfg.mode, seed=unit.seed, stats=stats)
+        proj = project(joints, env, mode=cfg.mode, seed=unit.seed, stats=stats, retime_flights=cfg.retime_flights)
         record.update(tracked=proj.tracked, success=proj.success, d_l2=proj.d_l2, reason=proj.reason,
                       mpjpe_rootrel_mm=proj.mpjpe_rootrel_mm)
         keep = bool(proj.tracked and proj.d_l2 is not None and proj.d_l2 <= cfg.dl2_max)
@@ -210,7 +211,7 @@ def run_unit(src: Path, out: Path, unit: Unit, cfg: AugmentConfig, family: str) 
                 "gravity": unit.gravity, "wind": [round(wind[0], 6), round(wind[1], 6)], "setting": cfg.setting,
                 "source_id": unit.source_id, "d_l2": proj.d_l2, "d_l2_space": cfg.dl2_space, "seed": unit.seed,
                 "varied": unit.varied, "mode": cfg.mode, "tracked": proj.tracked, "success": proj.success,
-                "wind_source_frame": list(unit.wind), "yaw": yaw,
+                "wind_source_frame": list(unit.wind), "yaw": yaw, "retimed_s": proj.retimed_s,
             })
         record["kept"] = keep
     # A corrupt source clip (unreadable, or joints the simulator refuses: teleports, broken bones): counted, never fatal.

@@ -114,6 +114,7 @@ def test_binary_augmentation_end_to_end_and_resume(source, tmp_path):
         phi = json.loads((out / "phi" / f"{clip_id}.json").read_text())
         assert phi["gravity"] == -9.81 and phi["wind"] == [0.0, 0.0] and phi["setting"] == "binary"
         assert phi["source_id"] == clip_id and phi["d_l2"] <= 7.0 and phi["tracked"]
+        assert phi["retimed_s"] == 0.0  # Earth: nothing to retime, and retiming is off by default
         assert (out / "texts" / f"{clip_id}.txt").read_text() == (source / "texts" / f"{clip_id}.txt").read_text()
     assert (out / "Mean.npy").read_bytes() == (source / "Mean.npy").read_bytes()
     ds = HumanML3D(out, "train", min_frames=36)
@@ -130,6 +131,9 @@ def test_binary_augmentation_end_to_end_and_resume(source, tmp_path):
     assert json.loads(record.read_text())["d_l2"] == before["d_l2"]
     with pytest.raises(ConfigError, match="other settings"):
         augment(source, out, AugmentConfig(setting="binary", mode="quality"), workers=1, progress=False)
+    with pytest.raises(ConfigError, match="other settings"):
+        augment(source, out, AugmentConfig(setting="binary", mode="fast", retime_flights=True), workers=1,
+                progress=False)
     # a folder started before ``vary`` existed has no such key in its settings: it ran with the default, resumes
     settings = out / "augment_config.json"
     started = json.loads(settings.read_text())
