@@ -9,7 +9,9 @@ the floor minus the first frame's) for g_z in {-1.62, -3.71, -9.81, -15, -20}; p
 relative to the same seed without wind, along the wind's axis, for w_x in {-10, -5, 5, 10} N and w_y = +-10 N.
 
 Options: ``--seeds 0,1,2``, ``--modes quality,fast``, ``--clips a,b`` (names without _joints22.npy),
-``--library N`` (also the first N built-in library clips), ``--skip-env`` (part 1 only), ``--env-only``, ``--env-mode quality|fast``, ``--filmstrips DIR`` (a PNG per clip,
+``--library N`` (also the first N built-in library clips), ``--skip-env`` (part 1 only), ``--env-only``,
+``--env-mode quality|fast``, ``--skip-wind`` (the gravity sweep only), ``--retime-flights`` (the gravity sweep
+also with retimed flights, side by side), ``--filmstrips DIR`` (a PNG per clip,
 default bench/figures/physics/, linked from the section), ``--no-filmstrips``.
 """
 from __future__ import annotations
@@ -23,6 +25,7 @@ import numpy as np
 
 from simdiff.errors import SimDiffError
 from simdiff.physics import Environment, project
+from simdiff.physics.environment import EARTH_GRAVITY
 from simdiff.physics.wind import canonical_axes
 
 SHARED = Path(__file__).resolve().parents[1].parent / "shared" / "mocap" / "joints22"
@@ -113,24 +116,37 @@ def _apex(result, joints: np.ndarray) -> float:
     return float(result.joints[:, 0, 1].max() - result.joints[0, 0, 1])
 
 
-def _environment(clips: dict[str, np.ndarray], seeds: list[int], mode: str) -> list[str]:
+def _environment(clips: dict[str, np.ndarray], seeds: list[int], mode: str, wind: bool = True,
+                 retime: bool = False) -> list[str]:
     lines = [f"### Environment response ({mode} mode, seeds {seeds})", "",
-             "Pelvis apex = highest pelvis height minus the first frame's (m), mean over seeds; falls counted.", "",
+             "Pelvis apex = highest pelvis height minus the first frame's (m), mean over seeds; falls counted; "
+             "d_L2 (raw features) against the reference tracked, mean over seeds.", "",
              "| clip | " + " | ".join(f"g={g:g}" for g in GRAVITIES) + " | monotone |",
              "|---|" + "---|" * (len(GRAVITIES) + 1)]
+    variants = (False, True) if retime else (False,)
     for name in ENV_CLIPS:
         if name not in clips:
             continue
         joints = clips[name]
-        cells, means = [], []
-        for g in GRAVITIES:
-            runs = [project(joints, Environment(gravity=g), mode=mode, seed=s) for s in seeds]
-            apex = [_apex(r, joints) for r in runs]
-            means.append(np.mean(apex))
-            cells.append(f"{np.mean(apex):.3f} ({', '.join(f'{a:.2f}' for a in apex)}; "
-                         f"falls {sum(r.fell for r in runs)})")
-        mono = all(a >= b for a, b in zip(means, means[1:]))
-        lines.append(f"| {name} | " + " | ".join(cells) + f" | {'yes' if mono else 'NO'} |")
+        recorded: dict[float, list] = {}
+        for retimed in variants:
+            cells, means = [], []
+            for g in GRAVITIES:
+                if retimed and abs(g) >= abs(EARTH_GRAVITY):  # retiming leaves these as recorded: same runs
+                    runs = recorded[g]
+                else:
+                    runs = [project(joints, Environment(gravity=g), mode=mode, seed=s, retime_flights=retimed)
+                            for s in seeds]
+                recorded.setdefault(g, runs)
+                apex = [_apex(r, joints) for r in runs]
+                means.append(np.mean(apex))
+                cells.append(f"{np.mean(apex):.3f} ({', '.join(f'{a:.2f}' for a in apex)}; "
+                             f"falls {sum(r.fell for r in runs)}; d_L2 {np.mean([r.d_l2 for r in runs]):.2f})")
+            mono = all(a >= b for a, b in zip(means, means[1:]))
+            label = f"{name}, flights retimed" if retimed else name
+            lines.append(f"| {label} | " + " | ".join(cells) + f" | {'yes' if mono else 'NO'} |")
+    if not wind:
+        return lines
     lines += ["", "Drift = last-frame pelvis displacement relative to the same seed without wind, along the wind's "
               "canonical axis (m), mean (per seed); wind acts on every body segment (simdiff.physics.wind).", "",
               "| clip | " + " | ".join(f"w=({w[0]:g},{w[1]:g})" for w in WINDS) + " | follows sign and size |",
@@ -167,6 +183,9 @@ def run(argv: list[str]) -> str:
     p.add_argument("--skip-env", action="store_true")
     p.add_argument("--env-only", action="store_true")
     p.add_argument("--env-mode", default="quality", choices=("quality", "fast"))
+    p.add_argument("--skip-wind", action="store_true", help="environment response: the gravity sweep only")
+    p.add_argument("--retime-flights", action="store_true",
+                   help="gravity sweep: also with project(..., retime_flights=True), side by side")
     p.add_argument("--filmstrips", type=Path, default=FIGURES, help=f"PNG folder (default {FIGURES.name}/)")
     p.add_argument("--no-filmstrips", action="store_true")
     args = p.parse_args(argv)
@@ -182,6 +201,7 @@ def run(argv: list[str]) -> str:
             links = [f"[{n}]({_relative(strips / f'{n}_{first}.png')})" for n in clips]
             lines += ["", "Filmstrips (reference grey, simulation blue, first seed): " + ", ".join(links)]
     if not args.skip_env:
-        lines += [""] + _environment(clips, seeds, args.env_mode)
+        lines += [""] + _environment(clips, seeds, args.env_mode, wind=not args.skip_wind,
+                                   retime=args.retime_flights)
     lines += ["", f"Wall time {time.perf_counter() - start:.0f} s; load average after {os.getloadavg()[0]:.1f}."]
     return "\n".join(lines)
