@@ -38,7 +38,7 @@ from simdiff.physics.controller import MODES, ControllerConfig, track
 from simdiff.physics.environment import EARTH_GRAVITY, Environment
 from simdiff.physics.frames import from_mujoco
 from simdiff.physics.humanoid import BodyMeasure, build_humanoid
-from simdiff.physics.retarget import fit_floor, retarget, stance_flags, valid_span
+from simdiff.physics.retarget import STANCE_HEIGHT, fit_floor, retarget, stance_flags, valid_span
 from simdiff.physics.retime import retime_flights as _retime_flights
 from simdiff.physics.wind import wind_vector
 from simdiff.skeleton import FPS, NUM_JOINTS, TEMPLATE_BONE_LENGTHS, bone_lengths
@@ -247,9 +247,10 @@ def project(joints: Any, env: Environment | None = None, mode: str = "quality", 
         return _failed(arr, "simulation produced non-finite joint positions", env, mode, seed, start)
     err = np.linalg.norm(sim - clip, axis=-1).mean(axis=-1)
     err_rel = np.linalg.norm((sim - sim[:, :1]) - (target - target[:, :1]), axis=-1).mean(axis=-1)
-    # The reference's pelvis above its own lowest joint: its height above the floor whenever a foot is down, and
-    # the standing height of its posture in flight (a body that lands earlier than the reference is not falling).
-    posture = ref.targets[:, 0, 2] - np.maximum(ref.targets[..., 2].min(axis=1), 0.0)
+    # The reference's pelvis height above the floor, or in flight (its lowest joint above stance height) above that
+    # joint: the standing height of its posture, so a body that lands before the reference does is not falling.
+    lowest = ref.targets[..., 2].min(axis=1)
+    posture = ref.targets[:, 0, 2] - np.where(lowest > STANCE_HEIGHT, lowest, 0.0)
     fell_at = np.flatnonzero(rollout.pelvis_height < FALL_RATIO * posture)
     fell = bool(fell_at.size)
     reasons = []
