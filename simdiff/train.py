@@ -80,6 +80,9 @@ class TrainConfig:
     precision: str = "fp32"
     num_workers: int = 0
     resume: bool = False
+    # > 0: add MDM's velocity loss on the features with this weight (the adapters of 2026-12-14 trained without
+    # it add frame-to-frame jitter to every channel; see the simdiff-small card)
+    velocity_weight: float = 0.0
     meta: dict[str, Any] = dataclasses.field(default_factory=dict)
 
     def __post_init__(self) -> None:
@@ -98,6 +101,8 @@ class TrainConfig:
         for name in ("lr", "checkpoint_minutes"):
             if not (math.isfinite(getattr(self, name)) and getattr(self, name) > 0):
                 raise ConfigError(f"{name}: expected a positive number, got {getattr(self, name)!r}")
+        if not (math.isfinite(self.velocity_weight) and self.velocity_weight >= 0):
+            raise ConfigError(f"velocity_weight: expected a number >= 0, got {self.velocity_weight!r}")
         if self.ema_decay is not None and not 0.0 < self.ema_decay < 1.0:
             raise ConfigError(f"ema_decay: expected a number in (0, 1) or None, got {self.ema_decay!r}")
 
@@ -259,7 +264,8 @@ def train(config: TrainConfig, progress: Callable[[int, int, float], Any] | None
                 with autocast:
                     return net(x_t, t, text, phi=phi, alpha=1.0, frame_mask=mask).float()
 
-            loss = diffusion.training_loss(denoiser, motion, mask).mean()  # mask [B,1,1,T] broadcasts over features
+            loss = diffusion.training_loss(denoiser, motion, mask,  # mask [B,1,1,T] broadcasts over features
+                                           velocity_weight=config.velocity_weight).mean()
             optimizer.zero_grad(set_to_none=True)
             loss.backward()
             optimizer.step()
@@ -320,7 +326,8 @@ def _save(config: TrainConfig, out: Path, model: SimDiffModel, optimizer: torch.
                 "rng": torch.get_rng_state()}, tmp)
     os.replace(tmp, out / STATE_FILE)
     meta = {**config.meta, "mode": config.mode, "steps": step, "dataset": str(config.data),
-            "final_loss": history[-1][1] if history else None}
+            "final_loss": history[-1][1] if history else None,
+            **({"velocity_weight": config.velocity_weight} if config.velocity_weight else {})}
     if ema is not None:
         ema.swap()  # the saved model is the averaged one, as MDM samples from model_avg
     try:
@@ -368,7 +375,7 @@ def write_loss_curve(out: Path, history: list[tuple[int, float, float]]) -> None
     steps, losses = [h[0] for h in history], [h[1] for h in history]
     ax.plot(steps, losses)
     ax.set_xlabel("step")
-    ax.set_ylabel("masked L2 on x0 (normalised)")
+    ax.set_ylabel("masked L2 on x0 (normalised; + velocity term if weighted)")
     ax.set_yscale("log")
     ax.grid(True, alpha=0.3)
     fig.tight_layout()

@@ -84,6 +84,27 @@ def test_training_loss_is_zero_for_a_perfect_denoiser_and_uses_t_and_noise():
     assert torch.equal(drawn, again) and float(drawn.min()) > 0
 
 
+def test_velocity_loss_costs_jitter_more_than_a_smooth_error_and_skips_padding():
+    d = GaussianDiffusion.from_config(ScheduleConfig(num_timesteps=10))
+    x0 = torch.zeros(2, 3, 1, 6)
+    mask = torch.tensor([[1, 1, 1, 1, 1, 1], [1, 1, 1, 1, 0, 0]], dtype=torch.bool).reshape(2, 1, 1, 6)
+    smooth = torch.full_like(x0, 0.5)  # off by 0.5 everywhere: no velocity error
+    jitter = 0.5 * (-1.0) ** torch.arange(6.0).expand_as(x0)  # the same size, alternating every frame
+    t = torch.tensor([3, 3])
+    plain = {name: d.training_loss(lambda xt, t, p=p: p, x0, mask, t=t) for name, p in (("smooth", smooth),
+                                                                                       ("jitter", jitter))}
+    torch.testing.assert_close(plain["smooth"], plain["jitter"])  # MDM's loss cannot tell them apart
+    weighted = {name: d.training_loss(lambda xt, t, p=p: p, x0, mask, t=t, velocity_weight=1.0)
+                for name, p in (("smooth", smooth), ("jitter", jitter))}
+    torch.testing.assert_close(weighted["smooth"], plain["smooth"])
+    torch.testing.assert_close(weighted["jitter"], plain["jitter"] + 1.0)  # each difference is 1.0: squared 1
+    # Padding frames take no part: a wild value after the clip's end changes nothing.
+    wild = jitter.clone()
+    wild[1, :, :, 4:] = 100.0
+    torch.testing.assert_close(d.training_loss(lambda xt, t: wild, x0, mask, t=t, velocity_weight=1.0)[1],
+                               weighted["jitter"][1])
+
+
 def test_schedule_config_rejects_bad_values():
     with pytest.raises(ConfigError, match="cosine, linear"):
         ScheduleConfig(noise_schedule="sqrt")

@@ -46,6 +46,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--lr", type=float, default=1e-4)
     p.add_argument("--weight-decay", type=float, default=0.0)
     p.add_argument("--ema", type=float, metavar="DECAY", help="keep an EMA of the weights (e.g. 0.9999)")
+    p.add_argument("--velocity-loss", type=float, default=0.0, metavar="W",
+                   help="add MDM's velocity loss (L2 of frame-to-frame differences of x0) with weight W (default 0)")
     p.add_argument("--checkpoint-minutes", type=float, default=10.0)
     p.add_argument("--log-every", type=int, default=25)
     p.add_argument("--seed", type=int, default=0)
@@ -114,7 +116,7 @@ def main(argv: list[str] | None = None) -> int:
             weight_decay=args.weight_decay, ema_decay=args.ema, checkpoint_minutes=args.checkpoint_minutes,
             log_every=args.log_every, seed=args.seed, pad_to=args.pad_to, min_frames=args.min_frames,
             max_frames=args.max_frames, precision=args.precision,
-            num_workers=args.num_workers, resume=args.resume, meta=meta)
+            num_workers=args.num_workers, resume=args.resume, velocity_weight=args.velocity_loss, meta=meta)
         result = train(config)
     except SimDiffError as exc:
         print(f"simdiff-train: {exc}", file=sys.stderr)

@@ -116,12 +116,14 @@ class GaussianDiffusion:
 
     def training_loss(self, denoiser, x0: torch.Tensor, mask: torch.Tensor | None = None,
                       t: torch.Tensor | None = None, noise: torch.Tensor | None = None,
-                      generator: torch.Generator | None = None) -> torch.Tensor:
+                      generator: torch.Generator | None = None, velocity_weight: float = 0.0) -> torch.Tensor:
         """MDM's loss: masked L2 between x0 and denoiser(q_sample(x0, t, noise), t); one value per sample ([B]).
 
         ``denoiser(x_t, t) -> x0`` (conditioning closed over); ``mask`` broadcasts against x0 ([B,1,1,T] for MDM's
         [B,263,1,T]) and marks valid frames. ``t`` and ``noise`` default to fresh draws from ``generator``.
-        Take ``.mean()`` for the batch loss (MDM weights every timestep equally).
+        ``velocity_weight`` > 0 adds that times the masked L2 of the frame-to-frame differences (last axis, pairs of
+        valid frames): MDM's velocity loss on the features, which costs frame-to-frame jitter 2-4x more than a
+        smooth error of the same size. Take ``.mean()`` for the batch loss (MDM weights every timestep equally).
         """
         if t is None:
             t = self.sample_timesteps(x0.shape[0], generator, x0.device)
@@ -129,7 +131,11 @@ class GaussianDiffusion:
             gen_device = generator.device if generator is not None else x0.device
             noise = torch.randn(x0.shape, generator=generator, device=gen_device, dtype=x0.dtype).to(x0.device)
         prediction = denoiser(self.q_sample(x0, t, noise), t)
-        return masked_l2(prediction, x0, mask)
+        loss = masked_l2(prediction, x0, mask)
+        if velocity_weight:
+            pair = None if mask is None else torch.logical_and(mask[..., 1:], mask[..., :-1])
+            loss = loss + velocity_weight * masked_l2(prediction.diff(dim=-1), x0.diff(dim=-1), pair)
+        return loss
 
     # --- reverse process ------------------------------------------------------------------------------------------
 

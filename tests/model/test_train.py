@@ -61,6 +61,20 @@ def test_adapter_run_keeps_backbone_bitwise_and_writes_both_checkpoint_kinds(tin
         assert torch.equal(a, b)
 
 
+def test_velocity_loss_is_validated_and_recorded_in_the_checkpoint(tiny_phi_dataset, tiny_backbone_file, tmp_path):
+    with pytest.raises(ConfigError, match="velocity_weight"):
+        TrainConfig(data=".", out_dir=".", velocity_weight=-1.0)
+    out = tmp_path / "smooth"
+    result = train(TrainConfig(data=str(tiny_phi_dataset), out_dir=str(out), mode="adapters", velocity_weight=1.0,
+                               init_from=str(tiny_backbone_file), steps=2, lr=1e-3, **TINY_TRAIN))
+    assert result.steps == 2 and np.isfinite(result.final_loss)
+    assert load_checkpoint(out / "model.pt").meta["velocity_weight"] == 1.0
+    plain = tmp_path / "plain"
+    train(TrainConfig(data=str(tiny_phi_dataset), out_dir=str(plain), mode="adapters",
+                      init_from=str(tiny_backbone_file), steps=1, lr=1e-3, **TINY_TRAIN))
+    assert "velocity_weight" not in load_checkpoint(plain / "model.pt").meta
+
+
 def test_adapter_training_without_phi_is_refused(tiny_dataset, tiny_backbone_file, tmp_path):
     with pytest.raises(DatasetError, match="phi"):
         train(TrainConfig(data=str(tiny_dataset), out_dir=str(tmp_path / "o"), mode="adapters",
