@@ -173,3 +173,24 @@ def test_penetration_by_joint_names_the_lowest_joint_and_adds_up_to_the_pooled_p
     assert penetration_by_joint([clip(3)]) == {}
     with pytest.raises(InvalidMotionError, match="floor"):
         penetration_by_joint(clips, floor="mesh")
+
+
+def test_smoothness_tells_a_ballistic_flight_from_a_body_jumping_between_frames():
+    from simdiff.evaluation.physics_metrics import JITTER_ACCELERATION, smoothness
+
+    stand = np.load(shared_path("mocap", "joints22", "cmu_02_01_joints22.npy"))[5].astype(np.float64)
+    t = np.arange(40) / 20.0
+    arc = stand[None] + (3.0 * t - 0.5 * 9.81 * t ** 2)[:, None, None] * [0.0, 1.0, 0.0]  # exact Earth parabola
+    jitter = arc.copy()
+    jitter[1::2, :, 1] += 0.1  # the whole body 10 cm up on every other frame
+    out = smoothness([arc, jitter])
+    smooth, rough = out["per_clip"]
+    assert smooth["acceleration"] == pytest.approx(9.81) and smooth["jitter_ratio"] == 0.0
+    # every interior frame sees +-2 x 0.1 m x 400 = 80 m/s^2 on top of gravity
+    assert rough["jitter_ratio"] == 1.0 and rough["acceleration"] > JITTER_ACCELERATION
+    assert out["jitter_ratio"] == pytest.approx(0.5) and out["acceleration"] == pytest.approx(
+        (smooth["acceleration"] + rough["acceleration"]) / 2)
+    two = smoothness([arc[:2], arc])  # a 2-frame clip has no second difference: left out of the pooling
+    assert math.isnan(two["per_clip"][0]["acceleration"]) and two["acceleration"] == pytest.approx(9.81)
+    with pytest.raises(InvalidMotionError, match="fewer than 3"):
+        smoothness(arc[:2])

@@ -74,6 +74,38 @@ def physics_metrics(motions: Sequence[np.ndarray] | np.ndarray, lengths: Sequenc
     }
 
 
+#: Vertical pelvis acceleration (m/s^2, about 2 g) beyond which a frame counts as a jitter frame: a landing
+#: decelerates the pelvis by far less at 20 fps (the simulated adapter data: 2.4% of frames beyond it).
+JITTER_ACCELERATION = 20.0
+
+
+def smoothness(motions: Sequence[np.ndarray] | np.ndarray, lengths: Sequence[int] | None = None) -> dict:
+    """Frame-to-frame smoothness, pooled over the interior frames (second differences at 20 fps) of every clip.
+
+    ``acceleration`` (m/s^2): mean joint acceleration magnitude over all 22 joints; ``jitter_ratio``: share of
+    frames where the pelvis' vertical acceleration exceeds ``JITTER_ACCELERATION`` (a body that jumps up and
+    down between frames); ``per_clip`` with both per clip. Clips of 2 valid frames have no interior frame and are
+    left out of the pooling (``per_clip`` gives them NaN).
+    """
+    clips = _valid_clips(motions, lengths)
+    per_clip, acc_sum, jitter_sum, frames = [], 0.0, 0.0, 0
+    for joints in clips:
+        accel = np.diff(joints, n=2, axis=0) * FPS ** 2  # (T-2, 22, 3)
+        if not len(accel):
+            per_clip.append({"acceleration": float("nan"), "jitter_ratio": float("nan"), "frames": len(joints)})
+            continue
+        magnitude = np.linalg.norm(accel, axis=-1).mean(axis=-1)
+        jitter = np.abs(accel[:, 0, 1]) > JITTER_ACCELERATION
+        per_clip.append({"acceleration": float(magnitude.mean()), "jitter_ratio": float(jitter.mean()),
+                         "frames": len(joints)})
+        acc_sum += magnitude.sum()
+        jitter_sum += jitter.sum()
+        frames += len(accel)
+    if not frames:
+        raise InvalidMotionError("smoothness: every clip has fewer than 3 valid frames")
+    return {"acceleration": acc_sum / frames, "jitter_ratio": jitter_sum / frames, "per_clip": per_clip}
+
+
 def penetration_by_joint(motions: Sequence[np.ndarray] | np.ndarray, lengths: Sequence[int] | None = None,
                          floor: str = "as_is") -> dict[str, dict[str, float]]:
     """Which joint is the lowest in the penetrating frames: ``{joint name: {"frames": n, "penetration": mm}}``.

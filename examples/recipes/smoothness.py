@@ -1,0 +1,101 @@
+"""Frame-to-frame smoothness of generated motions, for several models side by side (and the library's own clips).
+
+    python examples/recipes/smoothness.py simdiff-small runs/new-adapters/model.pt --seeds 3
+
+Why: MDM's L2 loss cannot tell an error that alternates from frame to frame from a smooth one, and adapters trained
+with it on a few hundred clips make the whole body jump up and down between frames (a Moon jump's pelvis moving
+0.5 m from one frame to the next). Penetration, floating and sliding average over that jitter; this measures it.
+
+For each model: the prompts below under Earth, g -3.71, g -1.62 and a 10 N wind, ``--seeds`` seeds each (DDIM-50,
+the checkpoint's default alpha; ``--backbone`` adds the first model at alpha 0), then
+:func:`simdiff.evaluation.physics_metrics.smoothness` (mean joint acceleration, share of frames whose pelvis
+accelerates vertically by more than 20 m/s^2) and the CLoSD metrics, per condition and pooled. The first line is
+the built-in library's test clips (the motions the backbone learned), for scale.
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from pathlib import Path
+
+import numpy as np
+
+from simdiff.errors import SimDiffError
+from simdiff.evaluation import physics_metrics
+from simdiff.evaluation.physics_metrics import smoothness
+
+PROMPTS = ("a person jumps in place", "a person jumps forward", "a person walks forward",
+           "a person hops on one leg", "a person waves with the right hand")
+CONDITIONS = {"earth": (-9.81, (0.0, 0.0)), "g -3.71": (-3.71, (0.0, 0.0)), "moon": (-1.62, (0.0, 0.0)),
+              "wind +x 10 N": (-9.81, (10.0, 0.0))}
+
+
+def measure(motions: list[np.ndarray]) -> dict[str, float]:
+    smooth, closd = smoothness(motions), physics_metrics(motions)
+    return {"jitter_ratio": smooth["jitter_ratio"], "acceleration": smooth["acceleration"],
+            **{k: closd[k] for k in ("penetration", "floating", "sliding")}}
+
+
+def sample_model(model: str, seeds: int, alpha: float | None) -> dict[str, dict[str, float]]:
+    from simdiff.generation import generate, load_model
+
+    loaded = load_model(model)
+    rows, everything = {}, []
+    for name, (gravity, wind) in CONDITIONS.items():
+        motions = [generate(p, gravity=gravity, wind=wind, seed=s, alpha=alpha, model=loaded)[0].joints
+                   for p in PROMPTS for s in range(seeds)]
+        rows[name] = measure(motions)
+        everything += motions
+    rows["all"] = measure(everything)
+    return rows
+
+
+def library_reference(root: Path, count: int = 60) -> dict[str, float] | None:
+    """The first ``count`` test clips' joints (``new_joints/``, or recovered from ``new_joint_vecs/``)."""
+    from simdiff.motion import features_to_joints
+
+    ids = (root / "test.txt").read_text().split()[:count] if (root / "test.txt").is_file() else []
+    clips = []
+    for i in ids:
+        joints, feats = root / "new_joints" / f"{i}.npy", root / "new_joint_vecs" / f"{i}.npy"
+        if joints.is_file():
+            clips.append(np.load(joints))
+        elif feats.is_file():
+            clips.append(features_to_joints(np.load(feats)))
+    return measure(clips) if clips else None
+
+
+def main(argv: list[str] | None = None) -> int:
+    p = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    p.add_argument("models", nargs="+", help="bundled model names or checkpoint paths")
+    p.add_argument("--seeds", type=int, default=3)
+    p.add_argument("--backbone", action="store_true", help="also the first model at alpha 0 (its backbone alone)")
+    p.add_argument("--library", type=Path, default=Path("datasets/library"), help="library folder for the GT row")
+    p.add_argument("--out", type=Path, help="write every figure as JSON here")
+    args = p.parse_args(argv)
+    runs = [(m, None) for m in args.models] + ([(args.models[0], 0.0)] if args.backbone else [])
+    results: dict[str, dict] = {}
+    reference = library_reference(args.library)
+    if reference is not None:
+        results["library test clips"] = {"all": reference}
+    try:
+        for model, alpha in runs:
+            label = model if alpha is None else f"{model} (alpha 0)"
+            results[label] = sample_model(model, args.seeds, alpha)
+    except SimDiffError as exc:
+        print(f"smoothness: {exc}", file=sys.stderr)
+        return 2
+    print("| motions | condition | jitter frames | joint accel m/s^2 | penetration mm | floating mm | sliding mm |")
+    print("|---|---|---:|---:|---:|---:|---:|")
+    for label, rows in results.items():
+        for cond, r in rows.items():
+            print(f"| {label} | {cond} | {r['jitter_ratio']:.1%} | {r['acceleration']:.1f} | {r['penetration']:.2f} | "
+                  f"{r['floating']:.1f} | {r['sliding']:.2f} |")
+    if args.out:
+        args.out.write_text(json.dumps(results, indent=1) + "\n")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

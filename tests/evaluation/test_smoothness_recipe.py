@@ -1,0 +1,40 @@
+"""examples/recipes/smoothness.py on the tiny model and library: one row per condition and pooled, the library's
+clips as the reference row, the JSON equal to what it printed; a missing model is one line and rc 2."""
+from __future__ import annotations
+
+import importlib.util
+import json
+from pathlib import Path
+
+import pytest
+
+REPO = Path(__file__).resolve().parents[2]
+pytestmark = pytest.mark.usefixtures("one_thread")
+
+
+@pytest.fixture(scope="module")
+def script():
+    spec = importlib.util.spec_from_file_location("smoothness", REPO / "examples" / "recipes" / "smoothness.py")
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module
+
+
+def test_rows_per_condition_and_the_library_reference(script, tiny_model, tiny_library, tmp_path, capsys):
+    out = tmp_path / "smooth.json"
+    model = str(tiny_model.checkpoint.path)
+    assert script.main([model, "--seeds", "1", "--backbone", "--library", str(tiny_library), "--out", str(out)]) == 0
+    data = json.loads(out.read_text())
+    assert list(data) == ["library test clips", model, f"{model} (alpha 0)"]
+    assert set(data[model]) == {*script.CONDITIONS, "all"}
+    for rows in data.values():
+        for r in rows.values():
+            assert 0.0 <= r["jitter_ratio"] <= 1.0 and r["acceleration"] > 0 and r["penetration"] >= 0
+    printed = capsys.readouterr().out
+    assert f"| {model} | moon | {data[model]['moon']['jitter_ratio']:.1%} |" in printed
+
+
+def test_a_missing_model_is_one_line_and_rc_2(script, tmp_path, capsys, tiny_library):
+    assert script.main([str(tmp_path / "nope.pt"), "--library", str(tiny_library)]) == 2
+    err = capsys.readouterr().err
+    assert err.startswith("smoothness:") and len(err.strip().splitlines()) == 1
