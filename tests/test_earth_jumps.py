@@ -2,26 +2,21 @@
 samples, 'backbone' is the default at alpha 0, and a model that does not exist is one line and rc 2."""
 from __future__ import annotations
 
-import importlib.util
 import json
-from pathlib import Path
 
 import numpy as np
 import pytest
 
 import simdiff
 from simdiff.evaluation.environment_response import flight_time, horizontal_drift, pelvis_apex
+from tests.conftest import load_example
 
-REPO = Path(__file__).resolve().parents[1]
 ARGS = ["--prompts", "a person jumps forward.", "--seeds", "2", "--seconds", "1", "--sampler", "ddim:5"]
 
 
 @pytest.fixture(scope="module")
 def script():
-    spec = importlib.util.spec_from_file_location("earth_jumps", REPO / "examples" / "recipes" / "earth_jumps.py")
-    module = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(module)
-    return module
+    return load_example("examples/recipes/earth_jumps.py")
 
 
 def test_rows_are_the_public_apis_numbers(script, tmp_path, capsys):

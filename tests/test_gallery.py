@@ -6,7 +6,6 @@ so a page that drifted from the motions it shows, or a non-deterministic script,
 from __future__ import annotations
 
 import datetime
-import importlib.util
 import re
 import sys
 from pathlib import Path
@@ -17,20 +16,16 @@ from PIL import Image
 import simdiff
 from simdiff.evaluation.environment_response import flight_time, horizontal_drift, pelvis_apex, wind_drift
 from simdiff.generation import load_model
+from tests.conftest import load_example
 
-REPO = Path(__file__).resolve().parents[1]
 PROMPT = "a person jumps forward."
 SECONDS, SAMPLER = 1.0, "ddim:5"  # 20 frames, 5 denoising steps: seconds for the whole test
 
 
 @pytest.fixture(scope="module")
 def gallery():
-    spec = importlib.util.spec_from_file_location("make_gallery", REPO / "examples" / "make_gallery.py")
-    module = importlib.util.module_from_spec(spec)
-    sys.modules[spec.name] = module  # dataclasses look their module up while the file executes
-    spec.loader.exec_module(module)
-    yield module
-    sys.modules.pop(spec.name, None)
+    yield load_example("examples/make_gallery.py")
+    sys.modules.pop("make_gallery", None)
 
 
 def _fmt(value: float) -> str:

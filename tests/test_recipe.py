@@ -1,21 +1,18 @@
 """examples/recipes: the default-alpha rule of the bundling stage, and the recipe's stage markers."""
 from __future__ import annotations
 
-import importlib.util
 import json
 from pathlib import Path
 
 import numpy as np
 import pytest
+from tests.conftest import load_example
 
 RECIPES = Path(__file__).resolve().parents[1] / "examples" / "recipes"
 
 
 def _bundle_module():
-    spec = importlib.util.spec_from_file_location("bundle_model", RECIPES / "bundle_model.py")
-    module = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(module)
-    return module
+    return load_example("examples/recipes/bundle_model.py")
 
 
 def row(alpha, fid, rprec, pen, slide):
@@ -70,9 +67,7 @@ def test_recipe_runs_every_stage_through_the_projects_commands():
 
 @pytest.mark.slow  # ~40 generate calls: 20-60 s on 2 cores
 def test_probe_alpha_writes_what_the_bundling_rule_reads(tmp_path):
-    spec = importlib.util.spec_from_file_location("probe_alpha", RECIPES / "probe_alpha.py")
-    probe = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(probe)
+    probe = load_example("examples/recipes/probe_alpha.py")
     out = tmp_path / "response.json"
     assert probe.main(["simdiff-small", "--alphas", "0,1", "--seeds", "2", "--seconds", "1", "--out", str(out)]) == 0
     data = json.loads(out.read_text())
@@ -88,9 +83,7 @@ def test_probe_alpha_writes_what_the_bundling_rule_reads(tmp_path):
 def test_penetration_breakdown_reports_per_joint_shares_that_add_up(tmp_path, capsys):
     from tests.evaluation.conftest import write_library
 
-    spec = importlib.util.spec_from_file_location("penetration_breakdown", RECIPES / "penetration_breakdown.py")
-    recipe = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(recipe)
+    recipe = load_example("examples/recipes/penetration_breakdown.py")
     data = write_library(tmp_path / "library", {"test": 3})
     out = tmp_path / "pen.json"
     assert recipe.main(["simdiff-small", "--data", str(data), "--samples", "2", "--alphas", "0,1",

@@ -3,24 +3,18 @@ section it was given (sign counts per axis and sign, rho met, flight), a categor
 missing model is one line and rc 2."""
 from __future__ import annotations
 
-import importlib.util
 import json
-from pathlib import Path
 
 import numpy as np
 import pytest
+from tests.conftest import load_example
 
-REPO = Path(__file__).resolve().parents[2]
 pytestmark = pytest.mark.usefixtures("one_thread")
 
 
 @pytest.fixture(scope="module")
 def script():
-    spec = importlib.util.spec_from_file_location("compare_response",
-                                                  REPO / "examples" / "recipes" / "compare_response.py")
-    module = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(module)
-    return module
+    return load_example("examples/recipes/compare_response.py")
 
 
 @pytest.fixture(scope="module")

@@ -2,22 +2,17 @@
 clips as the reference row, the JSON equal to what it printed; a missing model is one line and rc 2."""
 from __future__ import annotations
 
-import importlib.util
 import json
-from pathlib import Path
 
 import pytest
+from tests.conftest import load_example
 
-REPO = Path(__file__).resolve().parents[2]
 pytestmark = pytest.mark.usefixtures("one_thread")
 
 
 @pytest.fixture(scope="module")
 def script():
-    spec = importlib.util.spec_from_file_location("smoothness", REPO / "examples" / "recipes" / "smoothness.py")
-    module = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(module)
-    return module
+    return load_example("examples/recipes/smoothness.py")
 
 
 def test_rows_per_condition_and_the_library_reference(script, tiny_model, tiny_library, tmp_path, capsys):
