@@ -46,7 +46,8 @@ def find_flights(stance: np.ndarray, min_frames: int = MIN_FLIGHT_FRAMES) -> lis
     """[(takeoff, landing)] frame pairs around each run of >= ``min_frames`` airborne frames inside the clip."""
     air = ~np.asarray(stance, dtype=bool).any(axis=-1)
     edges = np.flatnonzero(np.diff(np.r_[0, air.astype(np.int8), 0]))
-    return [(a - 1, b) for a, b in zip(edges[::2], edges[1::2]) if a > 0 and b < len(air) and b - a >= min_frames]
+    return [(int(a) - 1, int(b)) for a, b in zip(edges[::2], edges[1::2])
+            if a > 0 and b < len(air) and b - a >= min_frames]
 
 
 def measure_flights(joints: np.ndarray, stance: np.ndarray, gravity: float, fps: float = FPS,
