@@ -74,6 +74,8 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--library", type=Path, default=Path("datasets/library"), help="library folder for the GT row")
     p.add_argument("--out", type=Path, help="write every figure as JSON here")
     args = p.parse_args(argv)
+    if args.seeds < 1:
+        p.error(f"--seeds: expected at least 1, got {args.seeds}")
     runs = [(m, None) for m in args.models] + ([(args.models[0], 0.0)] if args.backbone else [])
     results: dict[str, dict] = {}
     reference = library_reference(args.library)

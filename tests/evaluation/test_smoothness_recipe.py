@@ -33,3 +33,6 @@ def test_a_missing_model_is_one_line_and_rc_2(script, tmp_path, capsys, tiny_lib
     assert script.main([str(tmp_path / "nope.pt"), "--library", str(tiny_library)]) == 2
     err = capsys.readouterr().err
     assert err.startswith("smoothness:") and len(err.strip().splitlines()) == 1
+    with pytest.raises(SystemExit) as exc:
+        script.main(["simdiff-small", "--seeds", "0"])
+    assert exc.value.code == 2 and "--seeds: expected at least 1" in capsys.readouterr().err
