@@ -24,14 +24,12 @@ import sys
 from datetime import datetime, timezone
 from pathlib import Path
 
-
-RHO_MAX = -0.9  # apex must fall with |g|
-WIND_SIGN_MIN = 0.95  # drift must follow the wind
+from simdiff.evaluation.environment_response import RHO_TARGET, WIND_SIGN_TARGET
 
 
 def meets_response(probe: dict) -> bool:
     """One alpha of probe_alpha.py's output: does it meet the environment-response targets?"""
-    return probe.get("rho_mean", 0.0) <= RHO_MAX and probe.get("wind_sign", 0.0) >= WIND_SIGN_MIN
+    return probe.get("rho_mean", 0.0) <= RHO_TARGET and probe.get("wind_sign", 0.0) >= WIND_SIGN_TARGET
 
 
 def choose_alpha(results: dict, response: dict | None = None) -> tuple[float, list[str]]:

@@ -21,6 +21,7 @@ import time
 import numpy as np
 
 from simdiff.errors import SimDiffError
+from simdiff.evaluation.environment_response import RHO_TARGET
 from simdiff.evaluation.protocol import EvalConfig, measure_response
 
 AXES = (("x", 1.0, "+x"), ("x", -1.0, "-x"), ("y", 1.0, "+z"), ("y", -1.0, "-z"))
@@ -36,7 +37,7 @@ def summarise(response: dict) -> dict:
         flight = np.asarray(g["flight"], dtype=np.float64).mean(axis=1)
         gravities = list(g["gravities"])
         out["gravity"][prompt] = {
-            "rho_met": int((rhos <= -0.9).sum()), "seeds": int(rhos.size),
+            "rho_met": int((rhos <= RHO_TARGET).sum()), "seeds": int(rhos.size),
             "rho_worst": float(np.nanmax(rhos)) if np.isfinite(rhos).any() else float("nan"),
             "flight_moon_s": float(flight[gravities.index(min(gravities, key=lambda v: abs(v + 1.62)))]),
             "flight_earth_s": float(flight[gravities.index(min(gravities, key=lambda v: abs(v + 9.81)))])}

@@ -27,6 +27,10 @@ PELVIS = 0
 #: Feet higher than this above the clip's floor count as off the ground (m); joint centres sit ~2-8 cm above
 #: the sole when standing, so the threshold is above the ankle's standing height.
 FLIGHT_CLEARANCE = 0.12
+#: The issue's environment-response targets: apex against |g| ranks with Spearman rho at most this ...
+RHO_TARGET = -0.9
+#: ... and the wind's added drift has the wind's sign in at least this share of same-seed pairs at |w| = 10 N.
+WIND_SIGN_TARGET = 0.95
 
 
 def _joints(joints: np.ndarray) -> np.ndarray:
@@ -77,13 +81,17 @@ def wind_drift(with_wind: np.ndarray, without_wind: np.ndarray, wind: Sequence[f
 
 
 def spearman_rho(x: Sequence[float], y: Sequence[float]) -> float:
-    """Spearman's rho of paired samples (average ranks for ties); NaN if either side is constant."""
+    """Spearman's rho of paired samples (average ranks for ties); NaN if either side is constant.
+
+    Rounded to 12 decimals: rho of few samples takes exact values (one swapped pair of five gives -0.9), which
+    scipy's floating point returns as -0.8999999999999998 and a ``<= RHO_TARGET`` test would then fail.
+    """
     a, b = np.asarray(x, dtype=np.float64), np.asarray(y, dtype=np.float64)
     if a.shape != b.shape or a.ndim != 1 or len(a) < 2:
         raise InvalidMotionError(f"spearman_rho: expected two equal-length 1-d sequences (>= 2), got {a.shape}, {b.shape}")
     if np.ptp(a) == 0 or np.ptp(b) == 0:
         return float("nan")
-    return float(stats.spearmanr(a, b).statistic)
+    return round(float(stats.spearmanr(a, b).statistic), 12)
 
 
 def sign_agreement(drifts: Sequence[float]) -> float:

@@ -13,6 +13,7 @@ from typing import Any, Sequence
 
 import numpy as np
 
+from simdiff.evaluation import environment_response as er
 from simdiff.evaluation import paper_reference as paper
 from simdiff.evaluation.protocol import CATEGORICAL, EvalResults, Row
 from simdiff.evaluation.text_motion import Estimate
@@ -245,7 +246,7 @@ def targets(results: EvalResults) -> list[tuple[str, str, bool | None, str]]:
             gravs = list(g["gravities"])
             low, earth = flight[int(np.argmax(gravs))], flight[gravs.index(-9.81)] if -9.81 in gravs else np.nan
             mean_rho = float(np.nanmean(rhos)) if np.isfinite(rhos).any() else float("nan")
-            ok = bool(np.isfinite(rhos).all() and mean_rho <= -0.9 and low > earth)
+            ok = bool(np.isfinite(rhos).all() and mean_rho <= er.RHO_TARGET and low > earth)
             measured = (f"rho per seed: mean {_num(mean_rho, 2)} (min {_num(float(np.nanmin(rhos)) if np.isfinite(rhos).any() else None, 2)}, "
                         f"max {_num(float(np.nanmax(rhos)) if np.isfinite(rhos).any() else None, 2)}), "
                         f"rho of the seed mean {_num(g['rho_of_mean'], 2)}; flight {low:.2f} s at g {max(gravs):g} "
@@ -258,7 +259,7 @@ def targets(results: EvalResults) -> list[tuple[str, str, bool | None, str]]:
                         measured, ok, cause))
         for prompt, w in resp["wind"].items():
             share = w["sign_agreement"]
-            ok = share >= 0.95
+            ok = share >= er.WIND_SIGN_TARGET
             cause = "" if ok else (cause_model or "the wind's effect is smaller than the drift's seed-to-seed noise")
             out.append((f"drift follows the wind's sign at |w| = {w['strongest']:g} N ({prompt!r}): >= 95%",
                         f"{share:.0%} of {w['samples_at_strongest']} samples", ok, cause))

@@ -61,6 +61,14 @@ def test_spearman_rho_by_hand():
     assert math.isnan(er.spearman_rho([1, 2, 3], [0.5, 0.5, 0.5]))  # no response at all: no ranking
 
 
+def test_one_swapped_pair_of_five_meets_the_target_exactly():
+    # 1 - 6 * 2 / (5 * 24) = -0.9 exactly; scipy's floating point alone gives -0.8999999999999998, which failed
+    # the target in a real measurement (an apex series falling with |g| but for two neighbours)
+    apex = [1.219, 1.243, 1.165, 1.070, 1.004]
+    rho = er.spearman_rho([1.62, 3.71, 9.81, 15, 20], apex)
+    assert rho == -0.9 and rho <= er.RHO_TARGET
+
+
 def test_sign_agreement_counts_strictly_positive_drifts():
     assert er.sign_agreement([0.1, -0.2, 0.3, 0.0]) == pytest.approx(0.5)
     assert math.isnan(er.sign_agreement([]))
