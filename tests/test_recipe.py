@@ -116,3 +116,39 @@ def test_bundle_binary_writes_an_adapter_only_model_on_the_named_backbone(tmp_pa
 
     assert _bundle_module().main(["--run", str(tmp_path / "none"), "--dest", str(tmp_path / "x"),
                                   "--binary-backbone", str(backbone)]) == 2  # a missing stage output: rc 2
+
+
+def test_promote_swaps_the_adapters_and_keeps_the_binary_variant_loadable(tmp_path):
+    import torch
+
+    from simdiff.errors import CheckpointError
+    from simdiff.generation import load_model
+    from simdiff.model import save_checkpoint
+    from tests.model.conftest import randomize_adapters, tiny_model
+
+    bundle = _bundle_module()
+    stats = (np.zeros(263, np.float32), np.ones(263, np.float32))
+    dest, binary = tmp_path / "default", tmp_path / "default-binary"
+    save_checkpoint(dest / "model.pt", tiny_model(), stats=stats, meta={"data": "old"})
+    variant = randomize_adapters(tiny_model(sim_encoder="categorical", num_classes=1), seed=3)
+    save_checkpoint(binary / "model.pt", variant, kind="adapters", stats=stats, backbone_path=dest / "model.pt")
+    retrain = randomize_adapters(tiny_model(), seed=1)  # same backbone (same seed), new adapters
+    save_checkpoint(tmp_path / "run" / "model.pt", retrain, stats=stats, meta={"steps": 7, "velocity_weight": 1.0})
+    (tmp_path / "run" / "loss.csv").write_text("step,loss\n1,0.5\n")
+
+    assert bundle.main(["--promote", str(tmp_path / "run" / "model.pt"), "--dest", str(dest),
+                        "--binary", str(binary), "--note", "new data"]) == 0
+    promoted = load_model(dest / "model.pt")
+    up = next(iter(promoted.checkpoint.model.adapters.layers[0].values())).up.weight
+    assert torch.equal(up, next(iter(retrain.adapters.layers[0].values())).up.weight)
+    assert promoted.checkpoint.meta["data"] == "new data" and promoted.checkpoint.meta["velocity_weight"] == 1.0
+    assert (dest / "loss.csv").is_file()
+    reloaded = load_model(binary / "model.pt")  # its SHA-256 reference now names the new file
+    assert reloaded.checkpoint.config.adapters.sim_encoder == "categorical"
+
+    other = tiny_model(seed=5)  # another backbone: refused, and nothing is written
+    save_checkpoint(tmp_path / "other" / "model.pt", other, stats=stats)
+    before = (dest / "model.pt").read_bytes()
+    with pytest.raises(CheckpointError, match="backbone tensor"):
+        bundle.promote(tmp_path / "other" / "model.pt", dest, binary)
+    assert (dest / "model.pt").read_bytes() == before

@@ -13,6 +13,13 @@ Alpha rule (on the validation split, Table 2 of ``simdiff-eval --split val``, an
 none does; among the candidates whose FID is at most 1.2x the backbone's and whose R-precision top-3 is at most
 0.03 below it (the issue's quality bounds), the one with the lowest penetration/backbone + sliding/backbone; if
 none keeps quality, the candidate with the lowest FID.
+
+An adapter retrain of the bundled model on its frozen backbone (a new recipe for the adapters only) is bundled with
+
+    python examples/recipes/bundle_model.py --promote runs/X-adapters/model.pt --dest simdiff/assets/models/simdiff-small \
+        --binary simdiff/assets/models/simdiff-small-binary --note "what the adapters were trained on"
+
+which checks the backbone is the bundled one tensor for tensor and re-points the binary variant at the new file.
 """
 from __future__ import annotations
 
@@ -23,6 +30,8 @@ import shutil
 import sys
 from datetime import datetime, timezone
 from pathlib import Path
+
+import numpy as np
 
 from simdiff.evaluation.environment_response import RHO_TARGET, WIND_SIGN_TARGET
 
@@ -172,17 +181,67 @@ def bundle_binary(run: Path, dest: Path, backbone: Path) -> Path:
     return path
 
 
+def promote(checkpoint: Path, dest: Path, binary: Path | None = None, note: str | None = None) -> Path:
+    """Bundle an adapter retrain of the bundled model (``simdiff-train --mode adapters --init-from DEST/model.pt``)
+    in place of ``DEST/model.pt``, and re-point the adapter-only ``binary`` variant at the new file.
+
+    Refused unless the retrain's frozen backbone and Mean/Std equal the bundled file's tensor for tensor: the
+    binary variant's adapters were trained on that backbone, and its SHA-256 reference is only rewritten when the
+    weights it names are unchanged. The loss curve is copied beside the model; the card (its measurements) is the
+    author's to update, so it is left as it is. ``note`` goes into the checkpoint's meta as ``data``."""
+    import torch
+
+    from simdiff.errors import CheckpointError
+    from simdiff.model import load_checkpoint, save_checkpoint
+
+    new, old = load_checkpoint(checkpoint), load_checkpoint(dest / "model.pt")
+    old_variant = load_checkpoint(binary / "model.pt") if binary is not None else None  # checks the old SHA-256
+    if new.kind != "full" or new.model.adapters is None:
+        raise CheckpointError(f"{checkpoint}: expected a full checkpoint with adapters, got kind {new.kind!r}")
+    if new.config.backbone != old.config.backbone:
+        raise CheckpointError(f"{checkpoint}: backbone config differs from {dest / 'model.pt'}'s")
+    theirs = old.model.backbone.state_dict()
+    for key, value in new.model.backbone.state_dict().items():
+        if not torch.equal(value, theirs[key]):
+            raise CheckpointError(f"{checkpoint}: backbone tensor {key} differs from {dest / 'model.pt'}'s; "
+                                  "only an adapter retrain on the frozen bundled backbone can be promoted")
+    if not (np.array_equal(new.mean, old.mean) and np.array_equal(new.std, old.std)):
+        raise CheckpointError(f"{checkpoint}: Mean/Std differ from {dest / 'model.pt'}'s")
+    meta = {**new.meta, "provisional": False, "adapters_trained": True, "gpu": torch.cuda.is_available(),
+            "promoted_from": str(checkpoint)}
+    if note:
+        meta["data"] = note
+    path = save_checkpoint(dest / "model.pt", new.model, schedule=new.config.schedule, stats=(new.mean, new.std),
+                           meta=meta)
+    for ext in ("csv", "png"):
+        if (checkpoint.parent / f"loss.{ext}").is_file():
+            shutil.copyfile(checkpoint.parent / f"loss.{ext}", dest / f"loss.{ext}")
+    if old_variant is not None:
+        save_checkpoint(binary / "model.pt", old_variant.model, kind="adapters", schedule=old_variant.config.schedule,
+                        stats=(old_variant.mean, old_variant.std), backbone_path=path, meta=old_variant.meta)
+    return path
+
+
 def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    p.add_argument("--run", type=Path, required=True, help="the recipe's run folder")
+    p.add_argument("--run", type=Path, help="the recipe's run folder")
+    p.add_argument("--promote", type=Path, metavar="CKPT",
+                   help="instead: bundle this adapter retrain of DEST/model.pt (same frozen backbone) in its place")
+    p.add_argument("--binary", type=Path, metavar="DIR",
+                   help="with --promote: the adapter-only variant to re-point at the new DEST/model.pt")
+    p.add_argument("--note", help="with --promote: the checkpoint meta's 'data' line")
     p.add_argument("--dest", type=Path, required=True, help="model folder to write (e.g. simdiff/assets/models/X)")
     p.add_argument("--binary-backbone", type=Path, default=None,
                    help="bundle RUN/binary_adapters instead, as an adapter-only file on this backbone checkpoint")
     args = p.parse_args(argv)
+    if (args.run is None) == (args.promote is None):
+        p.error("give one of --run and --promote")
     from simdiff.errors import SimDiffError
 
     try:
-        if args.binary_backbone is not None:
+        if args.promote is not None:
+            print("bundled:", promote(args.promote, args.dest, args.binary, args.note))
+        elif args.binary_backbone is not None:
             print("bundled:", bundle_binary(args.run, args.dest, args.binary_backbone))
         else:
             print("bundled:", bundle(args.run, args.dest))
