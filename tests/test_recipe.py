@@ -146,6 +146,16 @@ def test_promote_swaps_the_adapters_and_keeps_the_binary_variant_loadable(tmp_pa
     reloaded = load_model(binary / "model.pt")  # its SHA-256 reference now names the new file
     assert reloaded.checkpoint.config.adapters.sim_encoder == "categorical"
 
+    val = tmp_path / "alpha_val"  # with the validation figures, the default alpha is chosen by the bundling rule
+    val.mkdir()
+    (val / "results.json").write_text(json.dumps({"table2": [row(0.0, 1.0, 0.8, 1.0, 1.0), row(0.7, 1.0, 0.8, 0.5, 0.5),
+                                                             row(1.0, 1.0, 0.8, 0.9, 0.9)]}))
+    (val / "response.json").write_text(json.dumps({"alphas": {"0.7": {"rho_mean": -0.92, "wind_sign": 0.96},
+                                                              "1.0": {"rho_mean": -0.95, "wind_sign": 0.96}}}))
+    bundle.promote(tmp_path / "run" / "model.pt", dest, binary, alpha_val=val)
+    assert load_model(dest / "model.pt").checkpoint.config.adapters.default_alpha == 0.7
+    assert load_model(binary / "model.pt").checkpoint.kind == "adapters"
+
     other = tiny_model(seed=5)  # another backbone: refused, and nothing is written
     save_checkpoint(tmp_path / "other" / "model.pt", other, stats=stats)
     before = (dest / "model.pt").read_bytes()

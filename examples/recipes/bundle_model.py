@@ -181,18 +181,22 @@ def bundle_binary(run: Path, dest: Path, backbone: Path) -> Path:
     return path
 
 
-def promote(checkpoint: Path, dest: Path, binary: Path | None = None, note: str | None = None) -> Path:
+def promote(checkpoint: Path, dest: Path, binary: Path | None = None, note: str | None = None,
+            alpha_val: Path | None = None) -> Path:
     """Bundle an adapter retrain of the bundled model (``simdiff-train --mode adapters --init-from DEST/model.pt``)
     in place of ``DEST/model.pt``, and re-point the adapter-only ``binary`` variant at the new file.
 
     Refused unless the retrain's frozen backbone and Mean/Std equal the bundled file's tensor for tensor: the
     binary variant's adapters were trained on that backbone, and its SHA-256 reference is only rewritten when the
     weights it names are unchanged. The loss curve is copied beside the model; the card (its measurements) is the
-    author's to update, so it is left as it is. ``note`` goes into the checkpoint's meta as ``data``."""
+    author's to update, so it is left as it is. ``note`` goes into the checkpoint's meta as ``data``. With
+    ``alpha_val`` (a folder holding ``simdiff-eval --split val``'s ``results.json`` and probe_alpha.py's
+    ``response.json``) the default alpha is chosen by the same rule as :func:`bundle` and its table printed; without
+    it the retrain's own default alpha is kept."""
     import torch
 
     from simdiff.errors import CheckpointError
-    from simdiff.model import load_checkpoint, save_checkpoint
+    from simdiff.model import SimDiffModel, load_checkpoint, save_checkpoint
 
     new, old = load_checkpoint(checkpoint), load_checkpoint(dest / "model.pt")
     old_variant = load_checkpoint(binary / "model.pt") if binary is not None else None  # checks the old SHA-256
@@ -211,7 +215,14 @@ def promote(checkpoint: Path, dest: Path, binary: Path | None = None, note: str 
             "promoted_from": str(checkpoint)}
     if note:
         meta["data"] = note
-    path = save_checkpoint(dest / "model.pt", new.model, schedule=new.config.schedule, stats=(new.mean, new.std),
+    model = new.model
+    if alpha_val is not None:
+        alpha, lines = choose_alpha(_json(alpha_val / "results.json"), _json(alpha_val / "response.json") or None)
+        print("\n".join(lines))
+        model = SimDiffModel(new.config.backbone, dataclasses.replace(new.config.adapters, default_alpha=alpha))
+        model.load_state_dict(new.model.state_dict())
+        meta["default_alpha_rule"] = "val Table 2 + response"
+    path = save_checkpoint(dest / "model.pt", model, schedule=new.config.schedule, stats=(new.mean, new.std),
                            meta=meta)
     for ext in ("csv", "png"):
         if (checkpoint.parent / f"loss.{ext}").is_file():
@@ -230,6 +241,8 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--binary", type=Path, metavar="DIR",
                    help="with --promote: the adapter-only variant to re-point at the new DEST/model.pt")
     p.add_argument("--note", help="with --promote: the checkpoint meta's 'data' line")
+    p.add_argument("--alpha-val", type=Path, metavar="DIR",
+                   help="with --promote: choose the default alpha from DIR/results.json and DIR/response.json")
     p.add_argument("--dest", type=Path, required=True, help="model folder to write (e.g. simdiff/assets/models/X)")
     p.add_argument("--binary-backbone", type=Path, default=None,
                    help="bundle RUN/binary_adapters instead, as an adapter-only file on this backbone checkpoint")
@@ -240,7 +253,7 @@ def main(argv: list[str] | None = None) -> int:
 
     try:
         if args.promote is not None:
-            print("bundled:", promote(args.promote, args.dest, args.binary, args.note))
+            print("bundled:", promote(args.promote, args.dest, args.binary, args.note, args.alpha_val))
         elif args.binary_backbone is not None:
             print("bundled:", bundle_binary(args.run, args.dest, args.binary_backbone))
         else:
