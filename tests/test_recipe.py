@@ -40,6 +40,7 @@ def test_choose_alpha_keeps_only_the_scales_that_meet_the_response_targets():
     alpha, lines = choose({"table2": rows}, probe)
     assert alpha == 1.0 and "among the scales meeting the response targets" in lines[-1]
     assert any(line.startswith("| 0.2 |") and line.endswith("| -0.65 | 75% | False |") for line in lines)
+    assert {line.count("|") for line in lines if line.startswith("| ")} == {11}  # every row fills every column
     none = {"alphas": {"0.2": {"rho_mean": -0.5, "wind_sign": 0.5}, "1.0": {"rho_mean": -0.8, "wind_sign": 0.9}}}
     alpha, lines = choose({"table2": rows}, none)  # nobody responds: the quality rule over every scale
     assert alpha == 0.2 and "none meets the response targets" in lines[-1]

@@ -75,7 +75,7 @@ def choose_alpha(results: dict, response: dict | None = None) -> tuple[float, li
         lines.append(f"| {r['alpha']:g}{mark} | {r['text']['fid']['mean']:.3f} | "
                      f"{r['text']['r_precision_top3']['mean']:.3f} | {r['physics']['penetration']:.3f} | "
                      f"{r['physics']['sliding']:.3f} | {'-' if r is base else keeps_quality(r)} | {score(r):.2f} | "
-                     f"{'-' if r is base else response_cells(r['alpha'])} |")
+                     f"{'- | - | -' if r is base else response_cells(r['alpha'])} |")
     among = "the scales meeting the response targets" if responsive else "all scales"
     if probes and not responsive:
         among += " (none meets the response targets)"

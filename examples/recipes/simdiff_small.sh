@@ -56,6 +56,9 @@ AUG_PER_FAMILY=${AUG_PER_FAMILY:-}   # e.g. 8
 AUG_MAX_SECONDS=${AUG_MAX_SECONDS:-}  # e.g. 6
 AUG_SPLITS=${AUG_SPLITS:-train,val}
 ADAPTER_STEPS=${ADAPTER_STEPS:-6000}
+# MDM's velocity loss on the adapters: without it they learn errors that alternate from frame to frame (the body
+# jumps up and down between frames: 24.9% of frames against the backbone's 4.8%; with weight 1, 8.9%; card).
+VELOCITY_LOSS=${VELOCITY_LOSS:-1.0}
 PROBE_SEEDS=${PROBE_SEEDS:-3}        # samples per setting in the per-alpha environment-response probe
 ADAPTER_MAX_MINUTES=${ADAPTER_MAX_MINUTES:-120}
 BINARY_PER_FAMILY=${BINARY_PER_FAMILY:-16}  # Earth rollouts per family for the binary variant (<= 6 s each)
@@ -95,7 +98,7 @@ stage augment "$PY" -m simdiff.cli.dataset augment "$RUN/library" --out "$RUN/di
 
 stage adapters "$PY" -m simdiff.cli.train --mode adapters --data "$RUN/diverse" --out "$RUN/adapters" --resume \
   --init-from "$RUN/backbone/model.pt" --sim-encoder continuous --placement after --default-alpha 1.0 \
-  --batch-size 32 --pad-to batch --max-frames 120 --min-frames 24 --lr 1e-4 \
+  --velocity-loss "$VELOCITY_LOSS" --batch-size 32 --pad-to batch --max-frames 120 --min-frames 24 --lr 1e-4 \
   --steps "$ADAPTER_STEPS" --max-minutes "$ADAPTER_MAX_MINUTES" --checkpoint-minutes "$CHECKPOINT_MINUTES" \
   --precision auto --threads "$THREADS" --meta '{"recipe": "examples/recipes/simdiff_small.sh", "stage": "adapters"}'
 
