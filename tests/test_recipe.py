@@ -42,8 +42,10 @@ def test_choose_alpha_keeps_only_the_scales_that_meet_the_response_targets():
     assert any(line.startswith("| 0.2 |") and line.endswith("| -0.65 | 75% | False |") for line in lines)
     assert {line.count("|") for line in lines if line.startswith("| ")} == {11}  # every row fills every column
     none = {"alphas": {"0.2": {"rho_mean": -0.5, "wind_sign": 0.5}, "1.0": {"rho_mean": -0.8, "wind_sign": 0.9}}}
-    alpha, lines = choose({"table2": rows}, none)  # nobody responds: the quality rule over every scale
-    assert alpha == 0.2 and "none meets the response targets" in lines[-1]
+    alpha, lines = choose({"table2": rows}, none)  # nobody meets them: the nearest (0.1 + 0.05 short, not 0.85)
+    assert alpha == 1.0 and "nearest to the response targets (none meets them; shortfall 0.15" in lines[-1]
+    alpha, lines = choose({"table2": rows})  # no probe at all: the quality rule over every scale
+    assert alpha == 0.2 and "among all scales" in lines[-1]
 
 
 def test_choose_alpha_falls_back_to_the_lowest_fid():

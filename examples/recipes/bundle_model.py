@@ -9,8 +9,8 @@ default alpha stored in its config), ``backbone_loss.csv``/``.png``, ``adapters_
 
 Alpha rule (on the validation split, Table 2 of ``simdiff-eval --split val``, and the environment response of
 ``probe_alpha.py`` in ``alpha_val/response.json`` when present): only the scales that meet the response targets
-(apex-vs-gravity rho <= -0.9 on average over the series, drift with the wind's sign >= 95%) are candidates, unless
-none does; among the candidates whose FID is at most 1.2x the backbone's and whose R-precision top-3 is at most
+(apex-vs-gravity rho <= -0.9 on average over the series, drift with the wind's sign >= 95%) are candidates, or if
+none does, the ones nearest to them (rho's excess plus the wind share's shortfall); among the candidates whose FID is at most 1.2x the backbone's and whose R-precision top-3 is at most
 0.03 below it (the issue's quality bounds), the one with the lowest penetration/backbone + sliding/backbone; if
 none keeps quality, the candidate with the lowest FID.
 
@@ -36,9 +36,18 @@ import numpy as np
 from simdiff.evaluation.environment_response import RHO_TARGET, WIND_SIGN_TARGET
 
 
+def response_shortfall(probe: dict) -> float:
+    """How far one alpha of probe_alpha.py's output is from the environment-response targets: rho above its
+    target plus the wind-sign share below its own (0 when both are met; a scale with no response at all, NaN rho,
+    counts rho as 1 short)."""
+    rho = probe.get("rho_mean", float("nan"))
+    rho_short = 1.0 if rho != rho else max(0.0, rho - RHO_TARGET)
+    return rho_short + max(0.0, WIND_SIGN_TARGET - probe.get("wind_sign", 0.0))
+
+
 def meets_response(probe: dict) -> bool:
     """One alpha of probe_alpha.py's output: does it meet the environment-response targets?"""
-    return probe.get("rho_mean", 0.0) <= RHO_TARGET and probe.get("wind_sign", 0.0) >= WIND_SIGN_TARGET
+    return response_shortfall(probe) == 0.0
 
 
 def choose_alpha(results: dict, response: dict | None = None) -> tuple[float, list[str]]:
@@ -59,8 +68,10 @@ def choose_alpha(results: dict, response: dict | None = None) -> tuple[float, li
                 and t["r_precision_top3"]["mean"] >= bt["r_precision_top3"]["mean"] - 0.03)
 
     candidates = [r for r in rows if r["alpha"] > 0.0]
-    responsive = [r for r in candidates if r["alpha"] in probes and meets_response(probes[r["alpha"]])]
-    if responsive:
+    probed = [r for r in candidates if r["alpha"] in probes]
+    nearest = min((response_shortfall(probes[r["alpha"]]) for r in probed), default=None)
+    responsive = [r for r in probed if response_shortfall(probes[r["alpha"]]) == nearest]
+    if responsive:  # the response targets first: the scales meeting them, or if none does, the nearest
         candidates = responsive
     ok = [r for r in candidates if keeps_quality(r)]
     chosen = min(ok, key=score) if ok else min(candidates, key=lambda r: r["text"]["fid"]["mean"])
@@ -76,9 +87,13 @@ def choose_alpha(results: dict, response: dict | None = None) -> tuple[float, li
                      f"{r['text']['r_precision_top3']['mean']:.3f} | {r['physics']['penetration']:.3f} | "
                      f"{r['physics']['sliding']:.3f} | {'-' if r is base else keeps_quality(r)} | {score(r):.2f} | "
                      f"{'- | - | -' if r is base else response_cells(r['alpha'])} |")
-    among = "the scales meeting the response targets" if responsive else "all scales"
-    if probes and not responsive:
-        among += " (none meets the response targets)"
+    if not responsive:
+        among = "all scales"
+    elif nearest == 0.0:
+        among = "the scales meeting the response targets"
+    else:
+        among = (f"the scales nearest to the response targets (none meets them; shortfall {nearest:.2f}: rho above "
+                 f"{RHO_TARGET:g} plus wind sign below {WIND_SIGN_TARGET:.0%})")
     rule = "lowest physics score among those keeping quality" if ok else "none keeps quality: lowest FID"
     return float(chosen["alpha"]), lines + ["", f"Rule: {rule}, among {among}."]
 
