@@ -39,8 +39,8 @@ def test_choose_alpha_keeps_only_the_scales_that_meet_the_response_targets():
                         "1.0": {"rho_mean": -1.0, "wind_sign": 1.0}}}
     alpha, lines = choose({"table2": rows}, probe)
     assert alpha == 1.0 and "among the scales meeting the response targets" in lines[-1]
-    assert any(line.startswith("| 0.2 |") and line.endswith("| -0.65 | 75% | False |") for line in lines)
-    assert {line.count("|") for line in lines if line.startswith("| ")} == {11}  # every row fills every column
+    assert any(line.startswith("| 0.2 |") and line.endswith("| -0.65 | 75% | - | False |") for line in lines)
+    assert {line.count("|") for line in lines if line.startswith("| ")} == {12}  # every row fills every column
     none = {"alphas": {"0.2": {"rho_mean": -0.5, "wind_sign": 0.5}, "1.0": {"rho_mean": -0.8, "wind_sign": 0.9}}}
     alpha, lines = choose({"table2": rows}, none)  # nobody meets them: the nearest (0.1 + 0.05 short, not 0.85)
     assert alpha == 1.0 and "nearest to the response targets (none meets them; shortfall 0.15" in lines[-1]
@@ -78,6 +78,7 @@ def test_probe_alpha_writes_what_the_bundling_rule_reads(tmp_path):
     assert len(full["rho"]) == 2 * len(probe.JUMPS) and full["samples"] == 2 * len(probe.JUMPS) * 9
     assert calm["wind_mean"] == 0.0 and calm["wind_sign"] == 0.0  # the backbone ignores the wind exactly
     assert all(np.isfinite(v) for v in full["everyday_metrics"].values())
+    assert 0.0 <= full["jitter_ratio"] <= 1.0 and full["acceleration"] > 0.0
     bundle = _bundle_module()
     assert bundle.meets_response(calm) is False
     assert isinstance(bundle.meets_response(full), bool)

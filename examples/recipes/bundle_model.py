@@ -77,16 +77,19 @@ def choose_alpha(results: dict, response: dict | None = None) -> tuple[float, li
     chosen = min(ok, key=score) if ok else min(candidates, key=lambda r: r["text"]["fid"]["mean"])
     def response_cells(alpha: float) -> str:
         p = probes.get(alpha)
-        return "- | - | -" if p is None else f"{p['rho_mean']:.2f} | {p['wind_sign']:.0%} | {meets_response(p)}"
+        if p is None:
+            return "- | - | - | -"
+        jitter = f"{p['jitter_ratio']:.1%}" if "jitter_ratio" in p else "-"  # probes before 2026-12-18 lack it
+        return f"{p['rho_mean']:.2f} | {p['wind_sign']:.0%} | {jitter} | {meets_response(p)}"
 
     lines = ["| alpha | FID | R-prec top-3 | penetration mm | sliding mm | keeps quality | physics score | "
-             "rho | wind sign | meets response |", "|---:|---:|---:|---:|---:|---|---:|---:|---:|---|"]
+             "rho | wind sign | jitter frames | meets response |", "|---:|---:|---:|---:|---:|---|---:|---:|---:|---:|---|"]
     for r in rows:
         mark = " **(chosen)**" if r is chosen else ""
         lines.append(f"| {r['alpha']:g}{mark} | {r['text']['fid']['mean']:.3f} | "
                      f"{r['text']['r_precision_top3']['mean']:.3f} | {r['physics']['penetration']:.3f} | "
                      f"{r['physics']['sliding']:.3f} | {'-' if r is base else keeps_quality(r)} | {score(r):.2f} | "
-                     f"{'- | - | -' if r is base else response_cells(r['alpha'])} |")
+                     f"{'- | - | - | -' if r is base else response_cells(r['alpha'])} |")
     if not responsive:
         among = "all scales"
     elif nearest == 0.0:

@@ -7,7 +7,8 @@ Spearman rho of the pelvis apex against |g| for g in {-1.62, -3.71, -9.81, -15, 
 (target <= -0.9); the wind's added drift (same sample with and without wind, along the wind) at |w| = 10 N on
 each axis and sign, and the share that follows the wind (target >= 95%); how many samples the physics
 projection would refuse (``check_motion``: teleporting root, bones that change length); and CLoSD floor metrics
-of 2 samples of each of 6 everyday captions at Earth gravity. Public API only (``simdiff.generate`` and the
+of 2 samples of each of 6 everyday captions at Earth gravity; frame-to-frame smoothness (``smoothness``: the share
+of frames whose pelvis jumps vertically by more than 2 g, and mean joint acceleration) over every sample. Public API only (``simdiff.generate`` and the
 evaluation helpers); text-motion quality is ``simdiff-eval --split val``'s job.
 """
 from __future__ import annotations
@@ -20,6 +21,7 @@ import numpy as np
 
 from simdiff.errors import SimDiffError
 from simdiff.evaluation import physics_metrics
+from simdiff.evaluation.physics_metrics import smoothness
 from simdiff.evaluation.environment_response import flight_time, pelvis_apex, spearman_rho, wind_drift
 from simdiff.generation import generate, load_model
 from simdiff.physics.projection import check_motion
@@ -48,11 +50,13 @@ def probe(model, alpha: float, seeds: int, seconds: float) -> dict:
 
     start = time.perf_counter()
     out = {"rho": [], "apex": {}, "flight": {}, "wind": {}, "refused": 0, "samples": 0}
+    every: list[np.ndarray] = []  # all of them, for the frame-to-frame smoothness
     for prompt in JUMPS:
         by_g = {g: sample(prompt, gravity=g) for g in GRAVITIES}
         for motions in by_g.values():
             out["refused"] += _refused(motions)
             out["samples"] += len(motions)
+            every += motions
         apex = np.array([[pelvis_apex(j) for j in by_g[g]] for g in GRAVITIES])  # (gravities, seeds)
         out["rho"] += [spearman_rho([abs(g) for g in GRAVITIES], apex[:, s]) for s in range(seeds)]
         out["apex"][prompt] = apex.mean(axis=1).tolist()
@@ -62,11 +66,14 @@ def probe(model, alpha: float, seeds: int, seconds: float) -> dict:
             motions = sample(prompt, wind=wind)
             out["refused"] += _refused(motions)
             out["samples"] += len(motions)
+            every += motions
             out["wind"][f"{prompt} {wind}"] = [wind_drift(m, c, wind) for m, c in zip(motions, calm)]
     everyday = [j for prompt in EVERYDAY for j in sample(prompt, n=2, seed=7)]
     out["refused_everyday"] = _refused(everyday)
     metrics = physics_metrics(everyday)
     out["everyday_metrics"] = {k: float(metrics[k]) for k in ("penetration", "floating", "sliding", "skating_ratio")}
+    smooth = smoothness(every + everyday)
+    out["jitter_ratio"], out["acceleration"] = float(smooth["jitter_ratio"]), float(smooth["acceleration"])
     drifts = np.concatenate([np.asarray(v) for v in out["wind"].values()])
     out["wind_sign"] = float((drifts > 0).mean())
     out["wind_mean"] = float(drifts.mean())
@@ -108,6 +115,7 @@ def main(argv: list[str] | None = None) -> int:
         print(f"alpha {alpha:g}: rho mean {r['rho_mean']:.2f} (per series {np.round(r['rho'], 1).tolist()}), "
               f"wind sign {r['wind_sign']:.0%} mean {r['wind_mean']:+.2f} m, refused {r['refused']}/{r['samples']} "
               f"+ {r['refused_everyday']}/{2 * len(EVERYDAY)} everyday, floor {r['everyday_metrics']}, "
+              f"jitter frames {r['jitter_ratio']:.1%}, "
               f"{r['wall_s']:.0f} s", flush=True)
     if args.out:
         with open(args.out, "w") as fh:
