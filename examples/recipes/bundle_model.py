@@ -10,14 +10,16 @@ default alpha stored in its config), ``backbone_loss.csv``/``.png``, ``adapters_
 Alpha rule (on the validation split, Table 2 of ``simdiff-eval --split val``, and the environment response of
 ``probe_alpha.py`` in ``alpha_val/response.json`` when present): only the scales that meet the response targets
 (apex-vs-gravity rho <= -0.9 on average over the series, drift with the wind's sign >= 95%) are candidates, or if
-none does, the ones nearest to them (rho's excess plus the wind share's shortfall); among the candidates whose FID is at most 1.2x the backbone's and whose R-precision top-3 is at most
-0.03 below it (the issue's quality bounds), the one with the lowest penetration/backbone + sliding/backbone; if
-none keeps quality, the candidate with the lowest FID.
+none does, the ones nearest to them (rho's excess plus the wind share's shortfall); among the candidates whose FID
+is at most 1.2x the backbone's and whose R-precision top-3 is at most 0.03 below it (the issue's quality bounds),
+the one with the lowest penetration/backbone + sliding/backbone; if none keeps quality, the candidate with the
+lowest FID. The probe's jitter share is shown beside them, not weighed.
 
 An adapter retrain of the bundled model on its frozen backbone (a new recipe for the adapters only) is bundled with
 
-    python examples/recipes/bundle_model.py --promote runs/X-adapters/model.pt --dest simdiff/assets/models/simdiff-small \
-        --binary simdiff/assets/models/simdiff-small-binary --note "what the adapters were trained on"
+    python examples/recipes/bundle_model.py --promote runs/X-adapters/model.pt \
+        --dest simdiff/assets/models/simdiff-small --binary simdiff/assets/models/simdiff-small-binary \
+        --alpha-val runs/X-alpha --note "what the adapters were trained on"
 
 which checks the backbone is the bundled one tensor for tensor and re-points the binary variant at the new file.
 """
@@ -83,7 +85,8 @@ def choose_alpha(results: dict, response: dict | None = None) -> tuple[float, li
         return f"{p['rho_mean']:.2f} | {p['wind_sign']:.0%} | {jitter} | {meets_response(p)}"
 
     lines = ["| alpha | FID | R-prec top-3 | penetration mm | sliding mm | keeps quality | physics score | "
-             "rho | wind sign | jitter frames | meets response |", "|---:|---:|---:|---:|---:|---|---:|---:|---:|---:|---|"]
+             "rho | wind sign | jitter frames | meets response |",
+             "|---:|---:|---:|---:|---:|---|---:|---:|---:|---:|---|"]
     for r in rows:
         mark = " **(chosen)**" if r is chosen else ""
         lines.append(f"| {r['alpha']:g}{mark} | {r['text']['fid']['mean']:.3f} | "
@@ -229,8 +232,7 @@ def promote(checkpoint: Path, dest: Path, binary: Path | None = None, note: str 
                                   "only an adapter retrain on the frozen bundled backbone can be promoted")
     if not (np.array_equal(new.mean, old.mean) and np.array_equal(new.std, old.std)):
         raise CheckpointError(f"{checkpoint}: Mean/Std differ from {dest / 'model.pt'}'s")
-    meta = {**new.meta, "provisional": False, "adapters_trained": True, "gpu": torch.cuda.is_available(),
-            "promoted_from": str(checkpoint)}
+    meta = {**new.meta, "provisional": False, "adapters_trained": True, "promoted_from": str(checkpoint)}
     if note:
         meta["data"] = note
     model = new.model

@@ -8,8 +8,9 @@ Spearman rho of the pelvis apex against |g| for g in {-1.62, -3.71, -9.81, -15, 
 each axis and sign, and the share that follows the wind (target >= 95%); how many samples the physics
 projection would refuse (``check_motion``: teleporting root, bones that change length); and CLoSD floor metrics
 of 2 samples of each of 6 everyday captions at Earth gravity; frame-to-frame smoothness (``smoothness``: the share
-of frames whose pelvis jumps vertically by more than 2 g, and mean joint acceleration) over every sample. Public API only (``simdiff.generate`` and the
-evaluation helpers); text-motion quality is ``simdiff-eval --split val``'s job.
+of frames whose pelvis jumps vertically by more than 2 g, and mean joint acceleration) over every sample. Public
+API only (``simdiff.generate`` and the evaluation helpers); text-motion quality is ``simdiff-eval --split val``'s
+job.
 """
 from __future__ import annotations
 
