@@ -160,6 +160,10 @@ def test_promote_swaps_the_adapters_and_keeps_the_binary_variant_loadable(tmp_pa
     assert load_model(dest / "model.pt").checkpoint.config.adapters.default_alpha == 0.7
     assert load_model(binary / "model.pt").checkpoint.kind == "adapters"
 
+    with pytest.raises(SystemExit):  # the promote-only flags without --promote are refused, not ignored
+        bundle.main(["--run", str(tmp_path / "run"), "--dest", str(dest), "--alpha-val", str(tmp_path)])
+    assert bundle.main(["--promote", str(tmp_path / "missing.pt"), "--dest", str(dest)]) == 2  # named, rc 2
+
     other = tiny_model(seed=5)  # another backbone: refused, and nothing is written
     save_checkpoint(tmp_path / "other" / "model.pt", other, stats=stats)
     before = (dest / "model.pt").read_bytes()

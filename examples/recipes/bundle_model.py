@@ -269,6 +269,9 @@ def main(argv: list[str] | None = None) -> int:
     args = p.parse_args(argv)
     if (args.run is None) == (args.promote is None):
         p.error("give one of --run and --promote")
+    given = [f"--{n.replace('_', '-')}" for n in ("binary", "note", "alpha_val") if getattr(args, n) is not None]
+    if args.promote is None and given:
+        p.error(f"{', '.join(given)}: only with --promote")
     from simdiff.errors import SimDiffError
 
     try:
