@@ -117,17 +117,24 @@ def _json(path: Path) -> dict:
     return json.loads(path.read_text()) if path.is_file() else {}
 
 
+def _with_default_alpha(trained, alpha: float):
+    """The trained model's weights in a model whose adapter config stores ``alpha`` as its default."""
+    from simdiff.model import SimDiffModel
+
+    model = SimDiffModel(trained.config.backbone, dataclasses.replace(trained.config.adapters, default_alpha=alpha))
+    model.load_state_dict(trained.model.state_dict())
+    return model
+
+
 def bundle(run: Path, dest: Path) -> Path:
     import torch
 
-    from simdiff.model import SimDiffModel, load_checkpoint, save_checkpoint
+    from simdiff.model import load_checkpoint, save_checkpoint
 
     trained = load_checkpoint(run / "adapters" / "model.pt")
     alpha, alpha_lines = choose_alpha(_json(run / "alpha_val" / "results.json"),
                                       _json(run / "alpha_val" / "response.json") or None)
-    adapters_cfg = dataclasses.replace(trained.config.adapters, default_alpha=alpha)
-    model = SimDiffModel(trained.config.backbone, adapters_cfg)
-    model.load_state_dict(trained.model.state_dict())
+    model = _with_default_alpha(trained, alpha)
     backbone_meta = _json(run / "backbone" / "model.json").get("meta", {})
     library = _json(run / "library" / "library.json")
     augment = _json(run / "diverse" / "augment.json")
@@ -144,7 +151,7 @@ def bundle(run: Path, dest: Path) -> Path:
             src = run / stage / f"loss.{ext}"
             if src.is_file():
                 shutil.copyfile(src, dest / f"{stage}_loss.{ext}")
-    b = trained.config.backbone
+    b, a = trained.config.backbone, trained.config.adapters
     card = [
         f"# {dest.name}", "",
         "SimDiff at small scale, trained on this project's built-in motion library with "
@@ -152,7 +159,7 @@ def bundle(run: Path, dest: Path) -> Path:
         "| | |", "|---|---|",
         f"| backbone | MDM transformer encoder, d {b.latent_dim}, {b.num_layers} layers, {b.num_heads} heads, "
         f"ff {b.ff_size}, text {b.text_encoder} ({b.text_dim}-d) |",
-        f"| adapters | {adapters_cfg.sim_encoder} Sim Encoder, placement {adapters_cfg.placement}, "
+        f"| adapters | {a.sim_encoder} Sim Encoder, placement {a.placement}, "
         f"**default alpha {alpha:g}** (chosen on the validation split, below) |",
         f"| backbone data | built-in library: {library.get('clips')} clips, splits {library.get('splits')} |",
         f"| adapter data | `simdiff-dataset augment --setting diverse`: {augment.get('units')} rollouts, "
@@ -217,7 +224,7 @@ def promote(checkpoint: Path, dest: Path, binary: Path | None = None, note: str 
     import torch
 
     from simdiff.errors import CheckpointError
-    from simdiff.model import SimDiffModel, load_checkpoint, save_checkpoint
+    from simdiff.model import load_checkpoint, save_checkpoint
 
     new, old = load_checkpoint(checkpoint), load_checkpoint(dest / "model.pt")
     old_variant = load_checkpoint(binary / "model.pt") if binary is not None else None  # checks the old SHA-256
@@ -239,8 +246,7 @@ def promote(checkpoint: Path, dest: Path, binary: Path | None = None, note: str 
     if alpha_val is not None:
         alpha, lines = choose_alpha(_json(alpha_val / "results.json"), _json(alpha_val / "response.json") or None)
         print("\n".join(lines))
-        model = SimDiffModel(new.config.backbone, dataclasses.replace(new.config.adapters, default_alpha=alpha))
-        model.load_state_dict(new.model.state_dict())
+        model = _with_default_alpha(new, alpha)
         meta["default_alpha_rule"] = "val Table 2 + response"
     path = save_checkpoint(dest / "model.pt", model, schedule=new.config.schedule, stats=(new.mean, new.std),
                            meta=meta)
