@@ -202,6 +202,30 @@ def _model_cause(results: EvalResults) -> str:
     return ""
 
 
+def _quality_gap(sim: Row, base: Row, sweep: bool) -> str:
+    """Which of the quality bounds SimDiff's row misses, each with its two values; where one sample's weight in
+    R-precision (1 / (N x R)) exceeds the 0.03 bound, the row cannot resolve that bound, and the gap says so."""
+    gaps = []
+    for col, bound in (("penetration", 1 / 3), ("sliding", 1 / 2)):
+        s, b = sim.physics[col], base.physics[col]
+        if s > bound * max(b, 1e-12):
+            gaps.append(f"{col} {s:.3f} mm vs the backbone's {b:.3f} mm")
+    if gaps:
+        gaps[-1] += (f": the adapters do not remove enough floor contact artefacts at this alpha ({sim.alpha:g})"
+                     + ("; see Table 2 for other scales" if sweep else ""))
+    if sim.text and base.text:
+        fid_s, fid_b = _mean(sim.text["fid"]), _mean(base.text["fid"])
+        if fid_s > 1.2 * max(fid_b, 1e-12):
+            gaps.append(f"FID {fid_s:.1f} vs the backbone's {fid_b:.1f}")
+        dr = _mean(sim.text["r_precision_top3"]) - _mean(base.text["r_precision_top3"])
+        if dr < -0.03:
+            n = max(sim.samples * sim.replications, 1)
+            coarse = (f" ({-dr * n:.0f} of {n} samples): one sample weighs {1 / n:.3f}, more than the 0.03 bound, so "
+                      "this row cannot resolve it" if 1 / n > 0.03 else "")
+            gaps.append(f"R-precision {dr:+.3f}{coarse}")
+    return "; ".join(gaps)
+
+
 def targets(results: EvalResults) -> list[tuple[str, str, bool | None, str]]:
     """(target, measured, met (None = no verdict: not measured, or not measured reliably), cause of a miss or of
     no verdict) for each target of the issue."""
@@ -228,10 +252,8 @@ def targets(results: EvalResults) -> list[tuple[str, str, bool | None, str]]:
             ok = ok and fid <= 1.2 and dr >= -0.03
         cause = ""
         if not ok:
-            sweep = "; see Table 2 for other scales" if variant is None else ""
             cause = cause_sim or ("SimDiff's samples equal the backbone's" if _same_outputs(sim, base) else
-                                  "the adapters do not remove enough floor contact artefacts at this alpha "
-                                  f"({sim.alpha:g}){sweep}")
+                                  _quality_gap(sim, base, sweep=variant is None))
         out.append((name, measured, ok, cause))
     resp = results.response
     if "skipped" in resp:

@@ -144,6 +144,32 @@ def test_a_timing_where_simdiff_beats_its_own_backbone_proves_no_speed_target(re
     assert verdicts["PhysDiff / SimDiff sampling time >= 10 at ddim50"][0] is not None  # its own timing is sound
 
 
+def test_a_quality_miss_names_each_bound_it_misses_and_one_sample_of_r_precision_as_resolution(report):
+    """The gap column says which bound failed with both values; with 32 samples one sample weighs 0.031 in
+    R-precision, more than the 0.03 bound, and the gap says the row cannot resolve it."""
+    from simdiff.evaluation.protocol import Row
+    from simdiff.evaluation.report import targets
+
+    results, _ = report
+    case = copy.deepcopy(results)
+    base = next(r for r in case.table1 if r.method == "backbone")
+    sim = next(i for i, r in enumerate(case.table1) if r.method == "simdiff")
+    one_down = dataclasses.replace(base.text["r_precision_top3"], mean=base.text["r_precision_top3"].mean - 1 / 32)
+    case.table1[sim] = dataclasses.replace(
+        case.table1[sim], physics={**base.physics, "sliding": base.physics["sliding"] * 0.1},
+        text={**base.text, "r_precision_top3": one_down}, samples=32, replications=1)
+    (name, measured, ok, cause), = [t for t in targets(case) if t[0].startswith("SimDiff vs backbone")]
+    assert ok is False and "R-prec -0.031" in measured
+    assert cause.startswith("penetration ") and "vs the backbone's" in cause  # penetration x1 misses 1/3
+    assert "(1 of 32 samples): one sample weighs 0.031, more than the 0.03 bound" in cause
+    assert "sliding" not in cause and "FID" not in cause  # met bounds are not named
+    wide = dataclasses.replace(case.table1[sim], samples=64, replications=3)
+    case.table1[sim] = wide  # 1/192 per sample: the same shortfall is now a measured one
+    cause = [t for t in targets(case) if t[0].startswith("SimDiff vs backbone")][0][3]
+    assert "R-precision -0.031" in cause and "cannot resolve" not in cause
+    assert isinstance(wide, Row)
+
+
 def test_generator_pairs_noise_and_keeps_input_order(tiny_model):
     gen = Generator(tiny_model, chunk=2)
     prompts = ["a person walks forward.", "a person jumps up high.", "a person squats twice."]
