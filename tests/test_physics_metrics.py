@@ -194,3 +194,24 @@ def test_smoothness_tells_a_ballistic_flight_from_a_body_jumping_between_frames(
     assert math.isnan(two["per_clip"][0]["acceleration"]) and two["acceleration"] == pytest.approx(9.81)
     with pytest.raises(InvalidMotionError, match="fewer than 3"):
         smoothness(arc[:2])
+
+
+def test_foot_plants_tells_feet_that_stand_from_feet_that_glide_while_the_features_say_they_stand():
+    """A real HumanML3D walk: its joints, velocity channels and contact labels agree (~70% planted). The same
+    features with 1 m/s added to the root's forward velocity recover to feet that never stop, while the
+    velocity and contact channels still plant them: the inconsistency the measure exists to show."""
+    from simdiff.evaluation.physics_metrics import foot_plants
+    from simdiff.motion import ROOT_LIN_VEL, features_to_joints
+
+    feats = np.load(shared_path("humanml3d", "new_joint_vecs", "012314.npy")).astype(np.float64)
+    real = foot_plants([features_to_joints(feats)], features=[feats])
+    assert 0.6 < real["planted"] < 0.8 and real["planted_by_velocity"] == pytest.approx(real["planted"], abs=0.01)
+    assert real["contact"] > 0.6
+    glide = feats.copy()
+    glide[:, ROOT_LIN_VEL.start + 1] += 1.0 / 20  # forward (z) root velocity, m per frame in the heading frame
+    skated = foot_plants([features_to_joints(glide)], features=[glide])
+    assert skated["planted"] < 0.05
+    assert skated["planted_by_velocity"] == real["planted_by_velocity"] and skated["contact"] == real["contact"]
+    assert foot_plants([features_to_joints(feats)]) == {"planted": real["planted"]}  # joints only
+    with pytest.raises(InvalidMotionError, match="2 feature arrays for 1 clips"):
+        foot_plants([features_to_joints(feats)], features=[feats, feats])

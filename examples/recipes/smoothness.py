@@ -5,6 +5,9 @@
 Why: MDM's L2 loss cannot tell an error that alternates from frame to frame from a smooth one, and adapters trained
 with it on a few hundred clips make the whole body jump up and down between frames (a Moon jump's pelvis moving
 0.5 m from one frame to the next). Penetration, floating and sliding average over that jitter; this measures it.
+It also measures foot plants (:func:`simdiff.evaluation.physics_metrics.foot_plants`): how often a toe stands
+still in the recovered joints, and how often the model's own velocity channels say it does. A walk whose channels
+plant the feet 60% of the time while the joints plant them 3% glides over the floor.
 
 For each model: the prompts below under Earth, g -3.71, g -1.62 and a 10 N wind, ``--seeds`` seeds each (DDIM-50,
 the checkpoint's default alpha; ``--backbone`` adds the first model at alpha 0), then
@@ -23,7 +26,7 @@ import numpy as np
 
 from simdiff.errors import SimDiffError
 from simdiff.evaluation import physics_metrics
-from simdiff.evaluation.physics_metrics import smoothness
+from simdiff.evaluation.physics_metrics import foot_plants, smoothness
 
 PROMPTS = ("a person jumps in place", "a person jumps forward", "a person walks forward",
            "a person hops on one leg", "a person waves with the right hand")
@@ -31,10 +34,12 @@ CONDITIONS = {"earth": (-9.81, (0.0, 0.0)), "g -3.71": (-3.71, (0.0, 0.0)), "moo
               "wind +x 10 N": (-9.81, (10.0, 0.0))}
 
 
-def measure(motions: list[np.ndarray]) -> dict[str, float]:
-    smooth, closd = smoothness(motions), physics_metrics(motions)
+def measure(motions: list[np.ndarray], features: list[np.ndarray]) -> dict[str, float]:
+    """``features``: the 263-d features each motion's joints were recovered from."""
+    smooth, closd, plants = smoothness(motions), physics_metrics(motions), foot_plants(motions, features=features)
     return {"jitter_ratio": smooth["jitter_ratio"], "acceleration": smooth["acceleration"],
-            **{k: closd[k] for k in ("penetration", "floating", "sliding")}}
+            **{k: closd[k] for k in ("penetration", "floating", "sliding")},
+            "planted": plants["planted"], "planted_by_velocity": plants["planted_by_velocity"]}
 
 
 def sample_model(model: str, seeds: int, alpha: float | None) -> dict[str, dict[str, float]]:
@@ -43,27 +48,22 @@ def sample_model(model: str, seeds: int, alpha: float | None) -> dict[str, dict[
     loaded = load_model(model)
     rows, everything = {}, []
     for name, (gravity, wind) in CONDITIONS.items():
-        motions = [generate(p, gravity=gravity, wind=wind, seed=s, alpha=alpha, model=loaded)[0].joints
+        motions = [generate(p, gravity=gravity, wind=wind, seed=s, alpha=alpha, model=loaded)[0]
                    for p in PROMPTS for s in range(seeds)]
-        rows[name] = measure(motions)
+        rows[name] = measure([m.joints for m in motions], [m.features for m in motions])
         everything += motions
-    rows["all"] = measure(everything)
+    rows["all"] = measure([m.joints for m in everything], [m.features for m in everything])
     return rows
 
 
 def library_reference(root: Path, count: int = 60) -> dict[str, float] | None:
-    """The first ``count`` test clips' joints (``new_joints/``, or recovered from ``new_joint_vecs/``)."""
+    """The first ``count`` test clips, their joints recovered from ``new_joint_vecs/`` as a model's are."""
     from simdiff.motion import features_to_joints
 
     ids = (root / "test.txt").read_text().split()[:count] if (root / "test.txt").is_file() else []
-    clips = []
-    for i in ids:
-        joints, feats = root / "new_joints" / f"{i}.npy", root / "new_joint_vecs" / f"{i}.npy"
-        if joints.is_file():
-            clips.append(np.load(joints))
-        elif feats.is_file():
-            clips.append(features_to_joints(np.load(feats)))
-    return measure(clips) if clips else None
+    feats = [np.load(root / "new_joint_vecs" / f"{i}.npy") for i in ids
+             if (root / "new_joint_vecs" / f"{i}.npy").is_file()]
+    return measure([features_to_joints(f) for f in feats], feats) if feats else None
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -88,12 +88,13 @@ def main(argv: list[str] | None = None) -> int:
     except SimDiffError as exc:
         print(f"smoothness: {exc}", file=sys.stderr)
         return 2
-    print("| motions | condition | jitter frames | joint accel m/s^2 | penetration mm | floating mm | sliding mm |")
-    print("|---|---|---:|---:|---:|---:|---:|")
+    print("| motions | condition | jitter frames | joint accel m/s^2 | penetration mm | floating mm | sliding mm | "
+          "toes planted (joints / velocity channels) |")
+    print("|---|---|---:|---:|---:|---:|---:|---:|")
     for label, rows in results.items():
         for cond, r in rows.items():
             print(f"| {label} | {cond} | {r['jitter_ratio']:.1%} | {r['acceleration']:.1f} | {r['penetration']:.2f} | "
-                  f"{r['floating']:.1f} | {r['sliding']:.2f} |")
+                  f"{r['floating']:.1f} | {r['sliding']:.2f} | {r['planted']:.0%} / {r['planted_by_velocity']:.0%} |")
     if args.out:
         args.out.write_text(json.dumps(results, indent=1) + "\n")
     return 0

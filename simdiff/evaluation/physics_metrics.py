@@ -106,6 +106,42 @@ def smoothness(motions: Sequence[np.ndarray] | np.ndarray, lengths: Sequence[int
     return {"acceleration": acc_sum / frames, "jitter_ratio": jitter_sum / frames, "per_clip": per_clip}
 
 
+#: Horizontal toe speed (m/s) below which a foot counts as planted: a stance foot of the library's walks moves at
+#: ~0, a swinging one at 1-4 m/s; the library's walks are planted in 63-78% of toe-frames, its runs ~30%.
+PLANT_SPEED = 0.3
+
+
+def foot_plants(motions: Sequence[np.ndarray] | np.ndarray, lengths: Sequence[int] | None = None,
+                features: Sequence[np.ndarray] | None = None) -> dict:
+    """How often the feet stand still: ``planted`` = share of (frame, toe) pairs whose toe moves slower than
+    ``PLANT_SPEED`` in the ground plane, from the joint positions.
+
+    With ``features`` (each clip's de-normalised 263-d HumanML3D features, the ones the joints were recovered
+    from), also what those features say themselves: ``planted_by_velocity`` from their per-joint velocity
+    channels and ``contact`` (the share of toe foot-contact labels above 0.5). A model whose velocity and contact
+    channels plant the feet while the recovered positions do not is inconsistent between the root trajectory and
+    the root-relative joints: the feet glide (skate) although the model "knows" they stand.
+    """
+    from simdiff.motion import FOOT_CONTACT, LOCAL_VEL
+
+    clips = _valid_clips(motions, lengths)
+    toes = list(SKATING_FEET)
+    def share_slow(per_frame_steps: list[np.ndarray]) -> float:  # (T, toes, 2) ground-plane steps in m/frame
+        speed = np.concatenate([np.linalg.norm(d, axis=-1).ravel() for d in per_frame_steps]) * FPS
+        return float((speed < PLANT_SPEED).mean())
+
+    out = {"planted": share_slow([np.diff(j[:, toes][..., [0, 2]], axis=0) for j in clips])}
+    if features is not None:
+        if len(features) != len(clips):
+            raise InvalidMotionError(f"foot_plants: {len(features)} feature arrays for {len(clips)} clips")
+        feats = [np.asarray(f, dtype=np.float64)[: len(j)] for f, j in zip(features, clips)]
+        out["planted_by_velocity"] = share_slow(
+            [f[:, LOCAL_VEL].reshape(len(f), NUM_JOINTS, 3)[:, toes][..., [0, 2]] for f in feats])
+        # contact labels: left ankle, left toe, right ankle, right toe (HumanML3D's order)
+        out["contact"] = float(np.concatenate([(f[:, FOOT_CONTACT][:, [1, 3]] > 0.5).ravel() for f in feats]).mean())
+    return out
+
+
 def penetration_by_joint(motions: Sequence[np.ndarray] | np.ndarray, lengths: Sequence[int] | None = None,
                          floor: str = "as_is") -> dict[str, dict[str, float]]:
     """Which joint is the lowest in the penetrating frames: ``{joint name: {"frames": n, "penetration": mm}}``.

@@ -25,8 +25,11 @@ def test_rows_per_condition_and_the_library_reference(script, tiny_model, tiny_l
     for rows in data.values():
         for r in rows.values():
             assert 0.0 <= r["jitter_ratio"] <= 1.0 and r["acceleration"] > 0 and r["penetration"] >= 0
+            assert 0.0 <= r["planted"] <= 1.0 and 0.0 <= r["planted_by_velocity"] <= 1.0
     printed = capsys.readouterr().out
     assert f"| {model} | moon | {data[model]['moon']['jitter_ratio']:.1%} |" in printed
+    lib = data["library test clips"]["all"]  # recovered from its own features: both measures agree
+    assert lib["planted"] == pytest.approx(lib["planted_by_velocity"], abs=0.02)
 
 
 def test_a_missing_model_is_one_line_and_rc_2(script, tmp_path, capsys, tiny_library):
