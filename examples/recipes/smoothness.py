@@ -9,7 +9,7 @@ It also measures foot plants (:func:`simdiff.evaluation.physics_metrics.foot_pla
 still in the recovered joints, and how often the model's own velocity channels say it does. A walk whose channels
 plant the feet 60% of the time while the joints plant them 3% glides over the floor.
 
-For each model: the prompts below under Earth, g -3.71, g -1.62 and a 10 N wind, ``--seeds`` seeds each (DDIM-50,
+For each model: the prompts below (or ``--prompts``) under Earth, g -3.71, g -1.62 and a 10 N wind, ``--seeds`` seeds each (DDIM-50,
 the checkpoint's default alpha; ``--backbone`` adds the first model at alpha 0), then
 :func:`simdiff.evaluation.physics_metrics.smoothness` (mean joint acceleration, share of frames whose pelvis
 accelerates vertically by more than 20 m/s^2) and the CLoSD metrics, per condition and pooled. The first line is
@@ -42,14 +42,15 @@ def measure(motions: list[np.ndarray], features: list[np.ndarray]) -> dict[str, 
             "planted": plants["planted"], "planted_by_velocity": plants["planted_by_velocity"]}
 
 
-def sample_model(model: str, seeds: int, alpha: float | None) -> dict[str, dict[str, float]]:
+def sample_model(model: str, seeds: int, alpha: float | None,
+                 prompts: tuple[str, ...] = PROMPTS) -> dict[str, dict[str, float]]:
     from simdiff.generation import generate, load_model
 
     loaded = load_model(model)
     rows, everything = {}, []
     for name, (gravity, wind) in CONDITIONS.items():
         motions = [generate(p, gravity=gravity, wind=wind, seed=s, alpha=alpha, model=loaded)[0]
-                   for p in PROMPTS for s in range(seeds)]
+                   for p in prompts for s in range(seeds)]
         rows[name] = measure([m.joints for m in motions], [m.features for m in motions])
         everything += motions
     rows["all"] = measure([m.joints for m in everything], [m.features for m in everything])
@@ -70,6 +71,8 @@ def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     p.add_argument("models", nargs="+", help="bundled model names or checkpoint paths")
     p.add_argument("--seeds", type=int, default=3)
+    p.add_argument("--prompts", nargs="+", default=list(PROMPTS),
+                   help="prompts to sample (default: five jumps, walks, hops and waves)")
     p.add_argument("--backbone", action="store_true", help="also the first model at alpha 0 (its backbone alone)")
     p.add_argument("--library", type=Path, default=Path("datasets/library"), help="library folder for the GT row")
     p.add_argument("--out", type=Path, help="write every figure as JSON here")
@@ -84,7 +87,7 @@ def main(argv: list[str] | None = None) -> int:
     try:
         for model, alpha in runs:
             label = model if alpha is None else f"{model} (alpha 0)"
-            results[label] = sample_model(model, args.seeds, alpha)
+            results[label] = sample_model(model, args.seeds, alpha, tuple(args.prompts))
     except SimDiffError as exc:
         print(f"smoothness: {exc}", file=sys.stderr)
         return 2

@@ -32,6 +32,16 @@ def test_rows_per_condition_and_the_library_reference(script, tiny_model, tiny_l
     assert lib["planted"] == pytest.approx(lib["planted_by_velocity"], abs=0.02)
 
 
+def test_prompts_can_be_chosen(script, tiny_model, tiny_library, tmp_path, capsys, monkeypatch):
+    asked = []
+    real = script.sample_model
+    monkeypatch.setattr(script, "sample_model", lambda *a: asked.append(a[3]) or real(*a))
+    model = str(tiny_model.checkpoint.path)
+    assert script.main([model, "--seeds", "1", "--prompts", "a person walks forward", "--library",
+                        str(tiny_library)]) == 0
+    assert asked == [("a person walks forward",)]
+
+
 def test_a_missing_model_is_one_line_and_rc_2(script, tmp_path, capsys, tiny_library):
     assert script.main([str(tmp_path / "nope.pt"), "--library", str(tiny_library)]) == 2
     err = capsys.readouterr().err
