@@ -39,13 +39,33 @@ def test_choose_alpha_keeps_only_the_scales_that_meet_the_response_targets():
                         "1.0": {"rho_mean": -1.0, "wind_sign": 1.0}}}
     alpha, lines = choose({"table2": rows}, probe)
     assert alpha == 1.0 and "among the scales meeting the response targets" in lines[-1]
-    assert any(line.startswith("| 0.2 |") and line.endswith("| -0.65 | 75% | - | False |") for line in lines)
-    assert {line.count("|") for line in lines if line.startswith("| ")} == {12}  # every row fills every column
+    assert any(line.startswith("| 0.2 |") and line.endswith("| -0.65 | 75% | - | - | False |") for line in lines)
+    assert {line.count("|") for line in lines if line.startswith("| ")} == {13}  # every row fills every column
     none = {"alphas": {"0.2": {"rho_mean": -0.5, "wind_sign": 0.5}, "1.0": {"rho_mean": -0.8, "wind_sign": 0.9}}}
     alpha, lines = choose({"table2": rows}, none)  # nobody meets them: the nearest (0.1 + 0.05 short, not 0.85)
     assert alpha == 1.0 and "nearest to the response targets (none meets them; shortfall 0.15" in lines[-1]
     alpha, lines = choose({"table2": rows})  # no probe at all: the quality rule over every scale
     assert alpha == 0.2 and "among all scales" in lines[-1]
+
+
+def test_choose_alpha_never_takes_a_scale_that_breaks_skeletons_and_refuses_a_model_where_all_do():
+    """A scale whose probed jump samples the simulator's input check refuses more than 5% of the time is not a
+    candidate however good its response (v5 of 2026-12-18: 16-24% at every scale); if every probed scale is
+    like that, no alpha is chosen and bundling stops with the shares."""
+    from simdiff.errors import ConfigError
+
+    bundle = _bundle_module()
+    rows = [row(0.0, 1.0, 0.80, 1.0, 1.0), row(0.5, 1.0, 0.80, 0.1, 0.1), row(1.0, 1.1, 0.79, 0.8, 0.8)]
+    probe = {"alphas": {"0.5": {"rho_mean": -1.0, "wind_sign": 1.0, "refused": 17, "samples": 108},
+                        "1.0": {"rho_mean": -0.95, "wind_sign": 0.96, "refused": 4, "samples": 108}}}
+    alpha, lines = bundle.choose_alpha({"table2": rows}, probe)
+    assert alpha == 1.0  # 0.5 meets the targets with better physics, but breaks 16% of its skeletons
+    assert any(line.startswith("| 0.5 |") and "| 17/108 |" in line for line in lines)
+    assert lines[-1].endswith("Not candidates, for breaking skeletons (more than 5% of jump samples refused): 0.5.")
+    probe["alphas"]["1.0"]["refused"] = 6  # 5.6%
+    with pytest.raises(ConfigError, match=r"every probed scale breaks skeletons.*0\.5: 16%, 1: 6%"):
+        bundle.choose_alpha({"table2": rows}, probe)
+    assert bundle.refused_share({"rho_mean": -1.0}) == 0.0  # probes older than the refusal count pass
 
 
 def test_choose_alpha_falls_back_to_the_lowest_fid():

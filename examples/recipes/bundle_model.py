@@ -8,7 +8,9 @@ default alpha stored in its config), ``backbone_loss.csv``/``.png``, ``adapters_
 ``MODEL_CARD.md`` (configuration, data sizes, steps, wall times, loss curves, the alpha choice, GPU or not).
 
 Alpha rule (on the validation split, Table 2 of ``simdiff-eval --split val``, and the environment response of
-``probe_alpha.py`` in ``alpha_val/response.json`` when present): only the scales that meet the response targets
+``probe_alpha.py`` in ``alpha_val/response.json`` when present): a probed scale whose jump samples the simulator's
+input check refuses more often than ``MAX_REFUSED`` (broken skeletons) is never chosen, and when every probed
+scale is refused that often the model is not bundled at all; of the rest, only the scales that meet the response targets
 (apex-vs-gravity rho <= -0.9 on average over the series, drift with the wind's sign >= 95%) are candidates, or if
 none does, the ones nearest to them (rho's excess plus the wind share's shortfall); among the candidates whose FID
 is at most 1.2x the backbone's and whose R-precision top-3 is at most 0.03 below it (the issue's quality bounds),
@@ -38,6 +40,16 @@ import numpy as np
 from simdiff.evaluation.environment_response import RHO_TARGET, WIND_SIGN_TARGET
 
 
+#: Share of a probe's jump samples that the simulator's input check may refuse (bones changing length, a
+#: teleporting root) at a scale that can become the default: one in twenty (version 4's default: 4 of 108).
+MAX_REFUSED = 0.05
+
+
+def refused_share(probe: dict) -> float:
+    """Share of one alpha's probed jump samples refused by the simulator's input check (0 for older probes)."""
+    return probe.get("refused", 0) / max(probe.get("samples", 1), 1)
+
+
 def response_shortfall(probe: dict) -> float:
     """How far one alpha of probe_alpha.py's output is from the environment-response targets: rho above its
     target plus the wind-sign share below its own (0 when both are met; a scale with no response at all, NaN rho,
@@ -54,7 +66,9 @@ def meets_response(probe: dict) -> bool:
 
 def choose_alpha(results: dict, response: dict | None = None) -> tuple[float, list[str]]:
     """(alpha, the Markdown table lines explaining the choice) from simdiff-eval's results.json and, if given,
-    probe_alpha.py's response JSON."""
+    probe_alpha.py's response JSON. ConfigError when every probed scale breaks skeletons too often."""
+    from simdiff.errors import ConfigError
+
     rows = results["table2"]
     probes = {float(a): p for a, p in (response or {}).get("alphas", {}).items()}
     base = next(r for r in rows if r["alpha"] == 0.0)
@@ -71,6 +85,13 @@ def choose_alpha(results: dict, response: dict | None = None) -> tuple[float, li
 
     candidates = [r for r in rows if r["alpha"] > 0.0]
     probed = [r for r in candidates if r["alpha"] in probes]
+    broken = [r["alpha"] for r in probed if refused_share(probes[r["alpha"]]) > MAX_REFUSED]
+    if probed and len(broken) == len(probed):
+        shares = ", ".join(f"{a:g}: {refused_share(probes[a]):.0%}" for a in broken)
+        raise ConfigError(f"alpha: every probed scale breaks skeletons too often to be bundled (jump samples "
+                          f"refused by the simulator's input check, at most {MAX_REFUSED:.0%} allowed: {shares})")
+    candidates = [r for r in candidates if r["alpha"] not in broken]
+    probed = [r for r in probed if r["alpha"] not in broken]
     nearest = min((response_shortfall(probes[r["alpha"]]) for r in probed), default=None)
     responsive = [r for r in probed if response_shortfall(probes[r["alpha"]]) == nearest]
     if responsive:  # the response targets first: the scales meeting them, or if none does, the nearest
@@ -80,19 +101,20 @@ def choose_alpha(results: dict, response: dict | None = None) -> tuple[float, li
     def response_cells(alpha: float) -> str:
         p = probes.get(alpha)
         if p is None:
-            return "- | - | - | -"
+            return "- | - | - | - | -"
         jitter = f"{p['jitter_ratio']:.1%}" if "jitter_ratio" in p else "-"  # probes before 2026-12-18 lack it
-        return f"{p['rho_mean']:.2f} | {p['wind_sign']:.0%} | {jitter} | {meets_response(p)}"
+        refused = f"{p['refused']}/{p['samples']}" if "refused" in p else "-"
+        return f"{p['rho_mean']:.2f} | {p['wind_sign']:.0%} | {jitter} | {refused} | {meets_response(p)}"
 
     lines = ["| alpha | FID | R-prec top-3 | penetration mm | sliding mm | keeps quality | physics score | "
-             "rho | wind sign | jitter frames | meets response |",
-             "|---:|---:|---:|---:|---:|---|---:|---:|---:|---:|---|"]
+             "rho | wind sign | jitter frames | refused | meets response |",
+             "|---:|---:|---:|---:|---:|---|---:|---:|---:|---:|---:|---|"]
     for r in rows:
         mark = " **(chosen)**" if r is chosen else ""
         lines.append(f"| {r['alpha']:g}{mark} | {r['text']['fid']['mean']:.3f} | "
                      f"{r['text']['r_precision_top3']['mean']:.3f} | {r['physics']['penetration']:.3f} | "
                      f"{r['physics']['sliding']:.3f} | {'-' if r is base else keeps_quality(r)} | {score(r):.2f} | "
-                     f"{'- | - | - | -' if r is base else response_cells(r['alpha'])} |")
+                     f"{'- | - | - | - | -' if r is base else response_cells(r['alpha'])} |")
     if not responsive:
         among = "all scales"
     elif nearest == 0.0:
@@ -101,7 +123,9 @@ def choose_alpha(results: dict, response: dict | None = None) -> tuple[float, li
         among = (f"the scales nearest to the response targets (none meets them; shortfall {nearest:.2f}: rho above "
                  f"{RHO_TARGET:g} plus wind sign below {WIND_SIGN_TARGET:.0%})")
     rule = "lowest physics score among those keeping quality" if ok else "none keeps quality: lowest FID"
-    return float(chosen["alpha"]), lines + ["", f"Rule: {rule}, among {among}."]
+    excluded = (f" Not candidates, for breaking skeletons (more than {MAX_REFUSED:.0%} of jump samples refused): "
+                f"{', '.join(f'{a:g}' for a in broken)}." if broken else "")
+    return float(chosen["alpha"]), lines + ["", f"Rule: {rule}, among {among}.{excluded}"]
 
 
 def stage_minutes(log: Path) -> dict[str, float]:
