@@ -9,8 +9,8 @@ default alpha stored in its config), ``backbone_loss.csv``/``.png``, ``adapters_
 
 Alpha rule (on the validation split, Table 2 of ``simdiff-eval --split val``, and the environment response of
 ``probe_alpha.py`` in ``alpha_val/response.json`` when present): a probed scale whose jump samples the simulator's
-input check refuses more often than ``MAX_REFUSED`` (broken skeletons) is never chosen, and when every probed
-scale is refused that often the model is not bundled at all; of the rest, only the scales that meet the response targets
+input check refuses more often than ``MAX_REFUSED`` (broken skeletons) is never chosen, and when every probed scale
+is refused that often the model is not bundled at all; of the rest, only the scales that meet the response targets
 (apex-vs-gravity rho <= -0.9 on average over the series, drift with the wind's sign >= 95%) are candidates, or if
 none does, the ones nearest to them (rho's excess plus the wind share's shortfall); among the candidates whose FID
 is at most 1.2x the backbone's and whose R-precision top-3 is at most 0.03 below it (the issue's quality bounds),

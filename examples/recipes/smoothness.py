@@ -9,8 +9,8 @@ It also measures foot plants (:func:`simdiff.evaluation.physics_metrics.foot_pla
 still in the recovered joints, and how often the model's own velocity channels say it does. A walk whose channels
 plant the feet 60% of the time while the joints plant them 3% glides over the floor.
 
-For each model: the prompts below (or ``--prompts``) under Earth, g -3.71, g -1.62 and a 10 N wind, ``--seeds`` seeds each (DDIM-50,
-the checkpoint's default alpha; ``--backbone`` adds the first model at alpha 0), then
+For each model: the prompts below (or ``--prompts``) under Earth, g -3.71, g -1.62 and a 10 N wind, ``--seeds``
+seeds each (DDIM-50, the checkpoint's default alpha; ``--backbone`` adds the first model at alpha 0), then
 :func:`simdiff.evaluation.physics_metrics.smoothness` (mean joint acceleration, share of frames whose pelvis
 accelerates vertically by more than 20 m/s^2) and the CLoSD metrics, per condition and pooled. The first line is
 the built-in library's test clips (the motions the backbone learned), for scale.
