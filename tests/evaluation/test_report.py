@@ -106,8 +106,11 @@ def test_environment_response_and_timing_are_complete_and_finite(report):
     # every method timed on the same cores, all of them, and the caller's torch threads given back afterwards
     assert timing["torch_threads"] == timing["physics_threads"] == usable_cores()
     assert torch.get_num_threads() == 1
-    # 1000 steps extrapolated from 5 cost far more than 50 DDIM steps
-    assert timing["per_sample_s"]["ddpm1000"]["backbone"] > 5 * timing["per_sample_s"]["ddim50"]["backbone"]
+    # ddpm1000 is extrapolated from the steps timed (quick: 5), and PhysDiff there adds the measured projections;
+    # exact arithmetic, not a timing (one repeat on a loaded machine may time 5 steps faster or slower than 50)
+    k, per = timing["ddpm_steps_timed"], timing["per_sample_s"]["ddpm1000"]
+    assert per["backbone"] == pytest.approx(float(np.median(timing["raw_s"][f"backbone ddpm:{k}"])) * 1000 / k)
+    assert per["physdiff"] == pytest.approx(per["backbone"] + timing["projection_s_per_sample"])
 
 
 def test_the_response_alone_equals_the_reports_section(report, tiny_model, tiny_library):
