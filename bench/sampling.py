@@ -42,10 +42,11 @@ import torch
 
 from simdiff.diffusion import Sampler, make_sampler, sample
 from simdiff.model import AdapterConfig, BackboneConfig, CFGDenoiser, SimDiffModel
+from simdiff.model.config import MDM_GUIDANCE
 from simdiff.model.simdiff_model import unfolded_forward
 
 FRAMES = 196
-GUIDANCE = 2.5
+GUIDANCE = MDM_GUIDANCE  # a speed benchmark: the scale changes no cost unless it is 1 (no null pass)
 #: Used when the bundled checkpoint cannot be loaded: the size FACTS.md section 9 plans for a 2-core CPU.
 FALLBACK_BUNDLED = dict(latent_dim=256, num_layers=4, ff_size=1024, text_encoder="all-minilm-l6-v2", text_dim=384)
 GOAL = 1.3
@@ -248,7 +249,7 @@ def run(argv: list[str]) -> str:
             rel = float((low - ref).pow(2).mean().sqrt() / ref.pow(2).mean().sqrt())
             bf16_rows.append((size, variant, rel, float((low - ref).abs().max())))
 
-    lines = [f"Batch 1 with CFG (one forward on batch 2), 196 frames, guidance 2.5, {args.threads} torch thread(s); "
+    lines = [f"Batch 1 with CFG (one forward on batch 2), 196 frames, guidance {GUIDANCE:g}, {args.threads} torch thread(s); "
              f"DDIM-50 x {args.repeats} and DDPM-1000 steps t = 999..{1000 - args.ddpm_steps}, in lockstep.", "",
              *notes, "",
              "| size | precision | model | ms/step (median) | DDIM-50 s/sample | DDPM-1000 s/sample (extrapolated) |",

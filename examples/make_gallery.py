@@ -63,7 +63,6 @@ DEFAULT_PROMPTS = ("a person jumps forward.", "a person jumps in place twice.", 
 #: The extra row at the training scale (alpha 1), where the response is strongest.
 STRONG_PROMPT = "a person jumps in place twice."
 STRONG_ALPHA = 1.0
-GUIDANCE = 2.5  # MDM's and the paper's classifier-free guidance scale
 GIF_SIZE, STRIP_SIZE, STRIP_FRAMES = 200, 200, 8  # 200 px: the corner caption still fits
 
 
@@ -126,7 +125,7 @@ def make_row(prompt: str, settings: Sequence[Setting], alpha: float, args: argpa
     motions = {}
     for s in settings:
         [motion] = simdiff.generate(prompt, gravity=s.gravity, wind=s.wind, alpha=alpha, seconds=args.seconds,
-                                    seed=args.seed, sampler=args.sampler, guidance=GUIDANCE, model=loaded)
+                                    seed=args.seed, sampler=args.sampler, model=loaded)  # the model's guidance
         motions[s.key] = motion
     earth = motions.get("earth")
     cells = []
@@ -234,7 +233,7 @@ def render_page(rows: list[list[Cell]], strong: list[Cell], args: argparse.Names
         f"([conventions]({_link(REPO / 'docs' / 'CONVENTIONS.md', args.out)})), which "
         "runs to the right of the picture. Each row is one prompt and one seed, so its cells start from the same "
         f"noise and differ only by the environment. {args.seconds:g} s clips, sampler `{args.sampler}`, "
-        f"guidance {GUIDANCE:g}.",
+        f"guidance {loaded.default_guidance:g} (the model's default).",
         "",
         "How to read a cell: the GIF plays the clip (left side blue, right side red, the pelvis's ground trace "
         "green, a 0.5 m grid); *filmstrip* links a PNG of 8 evenly spaced frames. **Each preview frames its own "

@@ -53,6 +53,10 @@ class LoadedModel:
         return self.checkpoint.model.default_alpha
 
     @property
+    def default_guidance(self) -> float:
+        return self.checkpoint.config.default_guidance
+
+    @property
     def has_adapters(self) -> bool:
         return self.checkpoint.model.adapters is not None
 
@@ -167,19 +171,20 @@ def _check_count(value: Any, field: str, minimum: int) -> int:
 
 def generate(prompt: str, gravity: float = -9.81, wind: Sequence[float] = (0.0, 0.0), alpha: float | None = None,
              seconds: float = DEFAULT_SECONDS, seed: int = 0, num_samples: int = 1, sampler: str = "ddim50",
-             guidance: float = 2.5, model: str | os.PathLike | LoadedModel | None = None,
+             guidance: float | None = None, model: str | os.PathLike | LoadedModel | None = None,
              progress: Callable[[int, int], Any] | None = None, *, precision: str = "fp32") -> list[Motion]:
     """Sample ``num_samples`` motions for ``prompt`` under gravity g_z and wind (w_x, w_y).
 
     alpha: adapter scale (None = the checkpoint's default; 0 = the backbone alone). seconds: round(s * 20)
     frames, at most 196. sampler: "ddim50" (the paper's DDIM-50), "ddpm1000", "ddim:<spec>" or "ddpm:<spec>".
-    guidance: classifier-free guidance scale (2.5 as in MDM and the paper). progress(step, total) after each step.
+    guidance: classifier-free guidance scale (None = the checkpoint's default, chosen for the model; MDM's 2.5 for a
+    checkpoint that names none). progress(step, total) after each step.
     Each Motion carries joints (via the HumanML3D representation), the de-normalised 263-d features, fps 20,
     and the request's text, gravity, wind, alpha and seed; ``meta`` names the model, sampler and sample index.
     """
     from simdiff.diffusion import make_sampler, parse_sampler_name, sample
     from simdiff.diffusion.sampling import resolve_precision
-    from simdiff.model.config import check_alpha
+    from simdiff.model.config import check_alpha, check_guidance
     from simdiff.motion import features_to_joints
     from simdiff.text import check_prompt
 
@@ -188,12 +193,13 @@ def generate(prompt: str, gravity: float = -9.81, wind: Sequence[float] = (0.0, 
     frames = seconds_to_frames(seconds)
     seed = _check_count(seed, "seed", 0)
     num_samples = _check_count(num_samples, "num_samples", 1)
-    if isinstance(guidance, bool) or not isinstance(guidance, (int, float)) or not math.isfinite(guidance):
-        raise ConfigError(f"guidance: expected a finite number, got {guidance!r}")
+    if guidance is not None:
+        guidance = check_guidance(guidance)
     parse_sampler_name(sampler)  # a bad name fails before any model is loaded
     loaded = model if isinstance(model, LoadedModel) else load_model(model)
     ckpt = loaded.checkpoint
     alpha_used = loaded.default_alpha if alpha is None else check_alpha(alpha)
+    guidance = loaded.default_guidance if guidance is None else guidance
     if not loaded.has_adapters and alpha_used != 0.0:
         if alpha is not None:
             raise ConfigError(f"alpha: {loaded.name} is a backbone-only model (no adapters); use alpha=None or 0")

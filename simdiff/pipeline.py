@@ -49,7 +49,7 @@ class Request:
     seed: int = 0
     num_samples: int = 1
     sampler: str = "ddim50"
-    guidance: float = 2.5
+    guidance: float | None = None  # None: the model's default
     verify: bool = True
     export_simulated: bool = False
     formats: tuple[str, ...] = ("usd", "bvh", "npz")

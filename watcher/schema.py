@@ -166,7 +166,8 @@ def build_request(obj: dict[str, Any], job_id: str, models: Mapping[str, Any] | 
     return Request(
         prompt=d["prompt"], name=d["name"], gravity=float(d["gravity"]), wind=(float(d["wind"][0]), float(d["wind"][1])),
         alpha=None if d["alpha"] is None else float(d["alpha"]), frames=max(2, frames), seed=int(d["seed"]),
-        num_samples=int(d["num_samples"]), sampler=d["sampler"], guidance=float(d["guidance"]), verify=d["verify"],
+        num_samples=int(d["num_samples"]), sampler=d["sampler"],
+        guidance=None if d["guidance"] is None else float(d["guidance"]), verify=d["verify"],
         export_simulated=d["export_simulated"], formats=tuple(d["formats"]), fps=d["fps"], up_axis=d["up_axis"],
         units=d["units"], model=d["model"], overwrite=d["overwrite"], schema_version=d["schema_version"],
     )

@@ -44,10 +44,11 @@ def _refused(motions: list[np.ndarray]) -> int:
     return count
 
 
-def probe(model, alpha: float, seeds: int, seconds: float) -> dict:
+def probe(model, alpha: float, seeds: int, seconds: float, guidance: float | None = None) -> dict:
+    """``guidance``: the classifier-free guidance scale (None: the checkpoint's default)."""
     def sample(prompt, gravity=-9.81, wind=(0.0, 0.0), n=seeds, seed=0):
         return [m.joints for m in generate(prompt, gravity=gravity, wind=wind, alpha=alpha, seconds=seconds,
-                                           seed=seed, num_samples=n, model=model)]
+                                           seed=seed, num_samples=n, model=model, guidance=guidance)]
 
     start = time.perf_counter()
     out = {"rho": [], "apex": {}, "flight": {}, "wind": {}, "refused": 0, "samples": 0}

@@ -64,6 +64,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--projection-mode", choices=("fast", "quality"), help="physics controller mode (default fast)")
     p.add_argument("--alphas", help="comma-separated adapter scales for Table 2 (default: the paper's 0.01..1.0; "
                                     "--quick: 0.1,0.5,1)")
+    p.add_argument("--guidance", type=float,
+                   help="classifier-free guidance scale of every model (default: each model's own default)")
     p.add_argument("--split", default="test", help="dataset split to evaluate on (val: to choose alpha)")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--resume", action="store_true",
@@ -89,7 +91,7 @@ def main(argv: list[str] | None = None) -> int:
     torch.set_num_threads(args.threads)
     overrides = {k: v for k, v in (("samples", args.samples), ("replications", args.replications),
                                    ("projection_mode", args.projection_mode), ("seed", args.seed),
-                                   ("split", args.split)) if v is not None}
+                                   ("split", args.split), ("guidance", args.guidance)) if v is not None}
     log = logging.getLogger("simdiff.eval")
     if args.alphas:
         try:

@@ -23,8 +23,8 @@ from typing import Any
 _GENERATOR: Any = None  # the worker's own Generator, built once by _start
 
 
-def _start(name: str, checkpoint: Any, text_encoder_path: str | None, tokenizer_path: str | None, guidance: float,
-           chunk: int, torch_threads: int, physics_threads: int,
+def _start(name: str, checkpoint: Any, text_encoder_path: str | None, tokenizer_path: str | None,
+           guidance: float | None, chunk: int, torch_threads: int, physics_threads: int,
            variants: dict[str, tuple[Any, ...]]) -> None:
     import torch  # already in: unpickling the checkpoint imported it (OMP settings come from the parent's env)
 
@@ -58,7 +58,7 @@ class Workers:
     rollouts on twice a worker's share of the cores) that runs the jobs :meth:`submit` hands it. A context
     manager; :meth:`close` stops them."""
 
-    def __init__(self, loaded: Any, guidance: float, chunk: int, processes: int, torch_threads: int = 1,
+    def __init__(self, loaded: Any, guidance: float | None, chunk: int, processes: int, torch_threads: int = 1,
                  variants: dict[str, Any] | None = None) -> None:
         self.processes = processes
         self.physics_threads = min(usable_cores(), -(-2 * usable_cores() // processes))

@@ -87,7 +87,7 @@ class EvalConfig:
     # Torch and MuJoCo threads of the timing section; 0: every usable core. Each method gets the same cores: with
     # the network on --threads (1) and the projections on their mode's 2 rollout threads, PhysDiff had more.
     timing_threads: int = 0
-    guidance: float = 2.5
+    guidance: float | None = None  # classifier-free guidance; None: each model's own default (its checkpoint's)
     chunk: int = 8
     seed: int = 0
     split: str = "test"  # "val" to choose a default alpha without touching the test split
@@ -230,7 +230,7 @@ class Generator:
     :attr:`Chunk.variant` (each samples with its own network, schedule and feature statistics).
     """
 
-    def __init__(self, loaded: Any, guidance: float = 2.5, chunk: int = 8, *, workers: Any = None,
+    def __init__(self, loaded: Any, guidance: float | None = None, chunk: int = 8, *, workers: Any = None,
                  physics_threads: int | None = None, variants: dict[str, Any] | None = None) -> None:
         self.models: dict[str | None, Any] = {None: loaded, **(variants or {})}  # None: the main model
         self.guidance = guidance
@@ -245,6 +245,10 @@ class Generator:
         if variant not in self.models:
             raise ConfigError(f"variant {variant!r}: this generator has {sorted(map(str, self.models))}")
         return self.models[variant]
+
+    def guidance_of(self, variant: str | None = None) -> float:
+        """The guidance scale chunks of ``variant`` sample with: the one given, else that model's default."""
+        return self.guidance if self.guidance is not None else self.model(variant).default_guidance
 
     def _make_sampler(self, name: str, variant: str | None = None) -> Any:
         from simdiff.diffusion import make_sampler
@@ -272,7 +276,7 @@ class Generator:
         loaded = self.model(variant)
         text = loaded.text_encoder.encode(list(prompts))
         phi = self.phi(len(prompts), gravity, wind, variant) if alpha != 0.0 else None
-        return CFGDenoiser(loaded.checkpoint.model, text, phi=phi, alpha=alpha, guidance=self.guidance)
+        return CFGDenoiser(loaded.checkpoint.model, text, phi=phi, alpha=alpha, guidance=self.guidance_of(variant))
 
     def sample_chunk(self, chunk: Chunk, keep: bool = False, start: tuple[Any, float] | None = None) -> ChunkResult:
         """Sample one chunk here. ``keep`` (a plain chunk): keep the chain at the first PhysDiff step in the
@@ -945,7 +949,7 @@ def run_evaluation(model: Any = None, data: str | Path = "datasets/library", con
     store = None
     if parts is not None:
         fingerprint = {"config": dataclasses.asdict(config), "model": loaded.name, "meta": loaded.checkpoint.meta,
-                       "data": str(data)}
+                       "data": str(data), "guidance": Generator(loaded, config.guidance).guidance_of()}
         if variant is not None:  # only then: a one-model run's parts keep the fingerprint they always had
             fingerprint["categorical"] = {"model": variant.name, "meta": variant.checkpoint.meta}
         store = _Parts(Path(parts), fingerprint, resume)
@@ -1010,8 +1014,8 @@ def _check_categorical(loaded: Any, variant: Any) -> None:
 def _model_info(loaded: Any) -> dict[str, Any]:
     ckpt = loaded.checkpoint
     return {"name": loaded.name, "kind": ckpt.kind, "has_adapters": loaded.has_adapters,
-            "default_alpha": loaded.default_alpha, "provisional": loaded.provisional,
-            "backbone": ckpt.config.backbone.to_dict(),
+            "default_alpha": loaded.default_alpha, "default_guidance": loaded.default_guidance,
+            "provisional": loaded.provisional, "backbone": ckpt.config.backbone.to_dict(),
             "adapters": ckpt.config.adapters.to_dict() if ckpt.config.adapters else None,
             "meta": ckpt.meta}
 

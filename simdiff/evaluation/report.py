@@ -17,6 +17,7 @@ from simdiff.evaluation import environment_response as er
 from simdiff.evaluation import paper_reference as paper
 from simdiff.evaluation.protocol import CATEGORICAL, EvalResults, Row
 from simdiff.evaluation.text_motion import Estimate
+from simdiff.model.config import MDM_GUIDANCE
 
 REPORT_FILE = "README.md"
 RESULTS_FILE = "results.json"
@@ -365,11 +366,21 @@ def _timing_md(timing: dict[str, Any]) -> list[str]:
     return lines
 
 
-def _categorical_md(info: dict[str, Any] | None) -> str:
+def guidance_used(results: Any, info: dict[str, Any] | None = None) -> float:
+    """The guidance scale a model's rows sampled with: the run's, else the model's default (``info``: that model's
+    entry, default the evaluated one; results written before models had a default sampled with MDM's 2.5)."""
+    if results.config.guidance is not None:
+        return float(results.config.guidance)
+    return float((results.model if info is None else info).get("default_guidance", MDM_GUIDANCE))
+
+
+def _categorical_md(results: Any) -> str:
+    info = results.categorical
     if info is None:
         return ""
     return (f"; SimDiff ({CATEGORICAL}) = `{info['name']}`, the binary setting's variant (one class, 'tracked "
-            f"under Earth'), at its default alpha {info['default_alpha']:g}, on the same captions, crops and noise")
+            f"under Earth'), at its default alpha {info['default_alpha']:g} and guidance "
+            f"{guidance_used(results, info):g}, on the same captions, crops and noise")
 
 
 def _workers(n: int) -> str:
@@ -410,14 +421,15 @@ def write_report(results: EvalResults, out_dir: str | Path, command: str = "simd
              f"Model: d {model['backbone']['latent_dim']}, {model['backbone']['num_layers']} layers, text "
              f"{model['backbone']['text_encoder']}; adapters: "
              f"{model['adapters']['sim_encoder'] + ', default alpha ' + format(model['default_alpha'], 'g') if model['adapters'] else 'none'}"
-             f"; meta: `{json.dumps(model['meta'])[:300]}`.", ""]
+             f"; classifier-free guidance {guidance_used(results):g}"
+             f"{' (the model' + chr(39) + 's default)' if cfg.guidance is None else ''}; meta: `{json.dumps(model['meta'])[:300]}`.", ""]
     lines += ["## Targets", "", "| target | measured | verdict | gap and cause |", "|---|---|---|---|"]
     for name, measured, ok, cause in targets(results):
         verdict = "no verdict" if ok is None else ("**met**" if ok else "**missed**")
         lines.append("| " + " | ".join(c.replace("|", "\\|") for c in (name, measured, verdict, cause)) + " |")
     lines += ["", "## Table 1 analogue", "",
               f"SimDiff at the checkpoint's default alpha, g = -9.81, no wind"
-              f"{_categorical_md(results.categorical)}; PhysDiff = the backbone with the "
+              f"{_categorical_md(results)}; PhysDiff = the backbone with the "
               f"physics projection ({cfg.projection_mode} controller mode) at End4/Space1 (ddim50) or steps "
               f"[60, 40, 20, 0] (ddpm1000). N x R = samples x replications (mean ± 1.96 std/sqrt(R) when R > 1); "
               f"physics metrics pooled over every frame of every sample (CLoSD protocol, HumanML3D floor). "
@@ -467,7 +479,7 @@ def write_report(results: EvalResults, out_dir: str | Path, command: str = "simd
                   f"![unseen combination]({plots['unseen']})", ""]
     t = results.timing
     lines += ["## Inference time per sample (batch 1)", "",
-              f"{t['frames']} frames, {t['prompt']!r}, guidance {cfg.guidance:g}, fp32, {t['torch_threads']} torch "
+              f"{t['frames']} frames, {t['prompt']!r}, guidance {guidance_used(results):g}, fp32, {t['torch_threads']} torch "
               f"thread(s){_physics_threads(t)}; each of {t['repeats']} repeat(s) runs every method once, back to back (order rotated), "
               "and the table shows medians, so the ratios are measured side by side on the same (shared, noisy) "
               f"machine. ddpm1000 is extrapolated: {t['ddpm_steps_timed']} real steps of a respaced DDPM chain "

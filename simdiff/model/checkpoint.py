@@ -29,7 +29,7 @@ import torch
 from simdiff.diffusion.schedule import ScheduleConfig
 from simdiff.errors import CheckpointError, ConfigError, MissingAssetError
 from simdiff.model.backbone import MDMBackbone
-from simdiff.model.config import AdapterConfig, BackboneConfig, FEATURE_DIM
+from simdiff.model.config import FEATURE_DIM, MDM_GUIDANCE, AdapterConfig, BackboneConfig, check_guidance
 from simdiff.model.simdiff_model import SimDiffModel
 from simdiff.skeleton import MAX_FRAMES
 
@@ -178,13 +178,20 @@ def load_mdm_checkpoint(path: str | os.PathLike, *, use_ema: bool | None = None)
 
 @dataclasses.dataclass(frozen=True)
 class ModelConfig:
-    """Everything needed to rebuild and run a checkpoint (written as JSON beside it)."""
+    """Everything needed to rebuild and run a checkpoint (written as JSON beside it).
+
+    ``default_guidance``: the classifier-free guidance scale generation uses when the caller gives none, chosen
+    for the model like its default alpha (MDM's 2.5 where nobody chose; files written before it existed read so).
+    """
 
     backbone: BackboneConfig = BackboneConfig()
     adapters: AdapterConfig | None = None
     schedule: ScheduleConfig = ScheduleConfig()
+    default_guidance: float = MDM_GUIDANCE
 
     def __post_init__(self) -> None:
+        object.__setattr__(self, "default_guidance", check_guidance(self.default_guidance,
+                                                                    "ModelConfig.default_guidance"))
         # The one sinusoid table serves both frame positions and timesteps (as in MDM).
         need = max(self.schedule.num_timesteps, MAX_FRAMES + 1)
         if self.backbone.pos_embed_max_len < need:
@@ -195,13 +202,13 @@ class ModelConfig:
     def to_dict(self) -> dict[str, Any]:
         return {"backbone": self.backbone.to_dict(),
                 "adapters": None if self.adapters is None else self.adapters.to_dict(),
-                "schedule": dataclasses.asdict(self.schedule)}
+                "schedule": dataclasses.asdict(self.schedule), "default_guidance": self.default_guidance}
 
     @classmethod
     def from_dict(cls, data: Mapping[str, Any]) -> "ModelConfig":
         if not isinstance(data, Mapping):
             raise ConfigError(f"ModelConfig: expected a JSON object, got {type(data).__name__}")
-        unknown = sorted(set(data) - {"backbone", "adapters", "schedule"})
+        unknown = sorted(set(data) - {"backbone", "adapters", "schedule", "default_guidance"})
         if unknown:
             raise ConfigError(f"ModelConfig: unknown keys {unknown}")
         adapters = data.get("adapters")
@@ -211,7 +218,8 @@ class ModelConfig:
         except TypeError as exc:
             raise ConfigError(f"ModelConfig.schedule: {exc}") from exc
         return cls(BackboneConfig.from_dict(data.get("backbone", {})),
-                   None if adapters is None else AdapterConfig.from_dict(adapters), schedule_cfg)
+                   None if adapters is None else AdapterConfig.from_dict(adapters), schedule_cfg,
+                   data.get("default_guidance", MDM_GUIDANCE))
 
 
 @dataclasses.dataclass(frozen=True)
@@ -254,7 +262,8 @@ def _check_stats(mean: Any, std: Any) -> tuple[torch.Tensor, torch.Tensor]:
 
 def save_checkpoint(path: str | os.PathLike, model: SimDiffModel, *, kind: str = "full",
                     schedule: ScheduleConfig | None = None, stats: tuple[Any, Any] | None = None,
-                    backbone_path: str | os.PathLike | None = None, meta: Mapping[str, Any] | None = None) -> Path:
+                    backbone_path: str | os.PathLike | None = None, meta: Mapping[str, Any] | None = None,
+                    default_guidance: float = MDM_GUIDANCE) -> Path:
     """Write ``model`` as a SimDiff checkpoint (``.pt``) and its config JSON beside it; returns the .pt path.
 
     kind "adapters" stores only the Sim Encoder and adapters and needs ``backbone_path`` (a SimDiff full file or
@@ -264,7 +273,7 @@ def save_checkpoint(path: str | os.PathLike, model: SimDiffModel, *, kind: str =
     if kind not in KINDS:
         raise ConfigError(f"kind: expected one of {', '.join(KINDS)}, got {kind!r}")
     path = Path(path)
-    config = ModelConfig(model.backbone_config, model.adapter_config, schedule or ScheduleConfig())
+    config = ModelConfig(model.backbone_config, model.adapter_config, schedule or ScheduleConfig(), default_guidance)
     payload: dict[str, Any] = {"format": FORMAT, "version": FORMAT_VERSION, "kind": kind,
                                "config_json": json.dumps(config.to_dict()),
                                "meta_json": json.dumps(dict(meta or {}))}

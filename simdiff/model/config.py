@@ -20,6 +20,8 @@ TEXT_ENCODER_DIMS: dict[str, int] = {"clip-vit-b32": 512, "all-minilm-l6-v2": 38
 SIM_ENCODER_KINDS: tuple[str, ...] = ("continuous", "categorical")
 ADAPTER_PLACEMENTS: tuple[str, ...] = ("after", "parallel")
 ACTIVATIONS: tuple[str, ...] = ("gelu", "relu")
+#: MDM's (and the paper's) classifier-free guidance scale: the default of a checkpoint that names none.
+MDM_GUIDANCE = 2.5
 
 T = TypeVar("T")
 
@@ -163,6 +165,13 @@ class AdapterConfig:
 
     def resolved_bottleneck(self, latent_dim: int) -> int:
         return self.bottleneck if self.bottleneck is not None else max(1, latent_dim // 2)
+
+
+def check_guidance(guidance: Any, field: str = "guidance") -> float:
+    """A finite classifier-free guidance scale (1: the conditional prediction alone), or a ConfigError."""
+    if isinstance(guidance, bool) or not isinstance(guidance, (int, float)) or not math.isfinite(guidance):
+        raise ConfigError(f"{field}: expected a finite number, got {guidance!r}")
+    return float(guidance)
 
 
 def check_alpha(alpha: Any, field: str = "alpha") -> float:

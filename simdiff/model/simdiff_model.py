@@ -13,7 +13,7 @@ from torch import nn
 from simdiff.errors import ConfigError
 from simdiff.model.adapters import MotionAdapters, SimContext
 from simdiff.model.backbone import MDMBackbone
-from simdiff.model.config import AdapterConfig, BackboneConfig, check_alpha
+from simdiff.model.config import MDM_GUIDANCE, AdapterConfig, BackboneConfig, check_alpha, check_guidance
 
 
 class SimDiffModel(nn.Module):
@@ -115,12 +115,10 @@ class CFGDenoiser:
     """
 
     def __init__(self, model: SimDiffModel, text_emb: torch.Tensor, *, phi: torch.Tensor | None = None,
-                 alpha: float | None = None, guidance: float = 2.5, frame_mask: torch.Tensor | None = None) -> None:
-        if isinstance(guidance, bool) or not isinstance(guidance, (int, float)) or not (guidance == guidance) \
-                or abs(guidance) == float("inf"):
-            raise ConfigError(f"guidance: expected a finite number, got {guidance!r}")
+                 alpha: float | None = None, guidance: float = MDM_GUIDANCE,
+                 frame_mask: torch.Tensor | None = None) -> None:
         self.model = model
-        self.guidance = float(guidance)
+        self.guidance = check_guidance(guidance)
         self.alpha = model.default_alpha if alpha is None else check_alpha(alpha)
         batch = text_emb.shape[0]
         guided = self.guidance != 1.0  # s = 1 is the conditional prediction alone: skip the null pass

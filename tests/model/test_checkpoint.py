@@ -7,9 +7,10 @@ import logging
 import pytest
 import torch
 
-from simdiff.errors import CheckpointError, MissingAssetError
-from simdiff.model import (AdapterConfig, BackboneConfig, MDMBackbone, SimDiffModel, load_checkpoint,
+from simdiff.errors import CheckpointError, ConfigError, MissingAssetError
+from simdiff.model import (AdapterConfig, BackboneConfig, MDMBackbone, ModelConfig, SimDiffModel, load_checkpoint,
                            load_mdm_checkpoint, read_mdm_args, save_checkpoint)
+from simdiff.model.config import MDM_GUIDANCE
 from tests.model.conftest import SMALL_ARGS, TINY, randomize_adapters, tiny_model, write_official
 
 def outputs(model, seed=0):
@@ -96,6 +97,21 @@ def test_full_checkpoint_round_trip_with_config_json_and_stats(tmp_path):
         x, text = torch.randn(2, 263, 1, 8, generator=gen), torch.randn(2, 384, generator=gen)
         t = torch.tensor([4, 40])
         assert torch.equal(ckpt.model(x, t, text, phi=phi, alpha=0.5), model(x, t, text, phi=phi, alpha=0.5))
+
+
+def test_default_guidance_is_stored_and_files_without_one_read_as_mdms(tmp_path):
+    model = tiny_model()
+    path = save_checkpoint(tmp_path / "chosen" / "model.pt", model, default_guidance=1.5)
+    assert json.loads((tmp_path / "chosen" / "model.json").read_text())["config"]["default_guidance"] == 1.5
+    assert load_checkpoint(path).config.default_guidance == 1.5
+    assert load_checkpoint(save_checkpoint(tmp_path / "plain" / "model.pt", model)).config.default_guidance == 2.5
+    # a file written before the field existed: its embedded config has no such key
+    old = ModelConfig.from_dict({k: v for k, v in ModelConfig(model.backbone_config).to_dict().items()
+                                 if k != "default_guidance"})
+    assert old.default_guidance == MDM_GUIDANCE == 2.5
+    for bad in ("2", float("nan"), True):
+        with pytest.raises(ConfigError, match="default_guidance"):
+            ModelConfig(model.backbone_config, default_guidance=bad)
 
 
 def test_text_encoder_mismatch_is_refused(tmp_path):

@@ -73,6 +73,21 @@ def test_a_binary_setting_model_makes_earth_motion_and_refuses_any_other_environ
             generate("a person jumps forward", sampler="ddim:4", model=binary, **kw)
 
 
+def test_guidance_defaults_to_the_checkpoints_own(tmp_path):
+    """A checkpoint stores the guidance chosen for it; generate uses it unless the caller names one."""
+    rng = np.random.default_rng(0)
+    stats = (rng.normal(size=263).astype(np.float32) * 0.1, np.full(263, 0.05, np.float32))
+    model = randomize_adapters(tiny_model(default_alpha=0.3), scale=0.5)
+    chosen = load_model(save_checkpoint(tmp_path / "chosen" / "model.pt", model, stats=stats, default_guidance=1.5))
+    assert chosen.default_guidance == 1.5
+    by_default = run(chosen, seed=2)[0]
+    assert by_default.meta["guidance"] == 1.5
+    np.testing.assert_array_equal(by_default.features, run(chosen, seed=2, guidance=1.5)[0].features)
+    assert not np.allclose(by_default.features, run(chosen, seed=2, guidance=2.5)[0].features)
+    plain = load_model(save_checkpoint(tmp_path / "plain" / "model.pt", model, stats=stats))
+    assert run(plain, seed=2)[0].meta["guidance"] == 2.5  # nobody chose: MDM's
+
+
 @pytest.mark.parametrize("seconds, frames", [(0.1, 2), (1.0, 20), (2.53, 51), (9.8, 196)])
 def test_seconds_give_exactly_round_s_times_20_frames(seconds, frames):
     assert seconds_to_frames(seconds) == frames

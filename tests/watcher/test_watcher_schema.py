@@ -22,10 +22,13 @@ def errors_of(obj, job_id: str = "job1") -> list[dict]:
 def test_minimal_request_gets_every_documented_default():
     r = parse_request(b'{"prompt": "a person jumps forward"}', "jump")
     assert r == Request(prompt="a person jumps forward", name="jump", gravity=-9.81, wind=(0.0, 0.0), alpha=None,
-                        frames=120, seed=0, num_samples=1, sampler="ddim50", guidance=2.5, verify=True,
+                        frames=120, seed=0, num_samples=1, sampler="ddim50", guidance=None, verify=True,
                         export_simulated=False, formats=("usd", "bvh", "npz"), fps=None, up_axis="Y", units="m",
                         model=None, overwrite=False, schema_version=1)
     assert r.seconds == 6.0
+    # guidance and alpha: null (or absent) is the model's own default, a number is taken as given
+    assert parse_request(b'{"prompt": "walk", "guidance": null}', "a").guidance is None
+    assert parse_request(b'{"prompt": "walk", "guidance": 1.5}', "a").guidance == 1.5
     with pytest.raises(AttributeError):
         r.prompt = "changed"  # frozen: built once at the boundary, then trusted
 
