@@ -157,7 +157,8 @@ def test_promote_swaps_the_adapters_and_keeps_the_binary_variant_loadable(tmp_pa
     variant = randomize_adapters(tiny_model(sim_encoder="categorical", num_classes=1), seed=3)
     save_checkpoint(binary / "model.pt", variant, kind="adapters", stats=stats, backbone_path=dest / "model.pt")
     retrain = randomize_adapters(tiny_model(), seed=1)  # same backbone (same seed), new adapters
-    save_checkpoint(tmp_path / "run" / "model.pt", retrain, stats=stats, meta={"steps": 7, "velocity_weight": 1.0})
+    save_checkpoint(tmp_path / "run" / "model.pt", retrain, stats=stats, meta={"steps": 7, "velocity_weight": 1.0},
+                    default_guidance=1.5)
     (tmp_path / "run" / "loss.csv").write_text("step,loss\n1,0.5\n")
 
     assert bundle.main(["--promote", str(tmp_path / "run" / "model.pt"), "--dest", str(dest),
@@ -167,8 +168,9 @@ def test_promote_swaps_the_adapters_and_keeps_the_binary_variant_loadable(tmp_pa
     assert torch.equal(up, next(iter(retrain.adapters.layers[0].values())).up.weight)
     assert promoted.checkpoint.meta["data"] == "new data" and promoted.checkpoint.meta["velocity_weight"] == 1.0
     assert (dest / "loss.csv").is_file()
+    assert promoted.default_guidance == 1.5  # the retrain's own, not reset to MDM's by the re-save
     reloaded = load_model(binary / "model.pt")  # its SHA-256 reference now names the new file
-    assert reloaded.checkpoint.config.adapters.sim_encoder == "categorical"
+    assert reloaded.checkpoint.config.adapters.sim_encoder == "categorical" and reloaded.default_guidance == 2.5
 
     val = tmp_path / "alpha_val"  # with the validation figures, the default alpha is chosen by the bundling rule
     val.mkdir()

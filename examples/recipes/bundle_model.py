@@ -169,7 +169,8 @@ def bundle(run: Path, dest: Path) -> Path:
             "augmented_pairs": augment.get("kept"), "gpu": gpu}
     dest.mkdir(parents=True, exist_ok=True)
     path = save_checkpoint(dest / "model.pt", model, schedule=trained.config.schedule,
-                           stats=(trained.mean, trained.std), meta=meta)
+                           stats=(trained.mean, trained.std), meta=meta,
+                           default_guidance=trained.config.default_guidance)
     for stage in ("backbone", "adapters"):
         for ext in ("csv", "png"):
             src = run / stage / f"loss.{ext}"
@@ -214,7 +215,8 @@ def bundle_binary(run: Path, dest: Path, backbone: Path) -> Path:
     augment = _json(run / "binary" / "augment.json")
     dest.mkdir(parents=True, exist_ok=True)
     path = save_checkpoint(dest / "model.pt", trained.model, kind="adapters", schedule=trained.config.schedule,
-                           stats=(trained.mean, trained.std), backbone_path=backbone, meta=trained.meta)
+                           stats=(trained.mean, trained.std), backbone_path=backbone, meta=trained.meta,
+                           default_guidance=trained.config.default_guidance)
     for ext in ("csv", "png"):
         if (run / "binary_adapters" / f"loss.{ext}").is_file():
             shutil.copyfile(run / "binary_adapters" / f"loss.{ext}", dest / f"loss.{ext}")
@@ -273,13 +275,14 @@ def promote(checkpoint: Path, dest: Path, binary: Path | None = None, note: str 
         model = _with_default_alpha(new, alpha)
         meta["default_alpha_rule"] = "val Table 2 + response"
     path = save_checkpoint(dest / "model.pt", model, schedule=new.config.schedule, stats=(new.mean, new.std),
-                           meta=meta)
+                           meta=meta, default_guidance=new.config.default_guidance)
     for ext in ("csv", "png"):
         if (checkpoint.parent / f"loss.{ext}").is_file():
             shutil.copyfile(checkpoint.parent / f"loss.{ext}", dest / f"loss.{ext}")
     if old_variant is not None:
         save_checkpoint(binary / "model.pt", old_variant.model, kind="adapters", schedule=old_variant.config.schedule,
-                        stats=(old_variant.mean, old_variant.std), backbone_path=path, meta=old_variant.meta)
+                        stats=(old_variant.mean, old_variant.std), backbone_path=path, meta=old_variant.meta,
+                        default_guidance=old_variant.config.default_guidance)
     return path
 
 
