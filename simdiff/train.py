@@ -33,7 +33,7 @@ from simdiff.diffusion import GaussianDiffusion, ScheduleConfig
 from simdiff.diffusion.sampling import PRECISION_CHOICES, resolve_precision
 from simdiff.errors import ConfigError, DatasetError
 from simdiff.model.checkpoint import load_checkpoint, save_checkpoint
-from simdiff.model.config import AdapterConfig, BackboneConfig
+from simdiff.model.config import MDM_GUIDANCE, AdapterConfig, BackboneConfig, check_guidance
 from simdiff.model.simdiff_model import SimDiffModel
 
 log = logging.getLogger(__name__)
@@ -83,6 +83,10 @@ class TrainConfig:
     # > 0: add MDM's velocity loss on the features with this weight (the adapters of 2026-12-14 trained without
     # it add frame-to-frame jitter to every channel; see the simdiff-small card)
     velocity_weight: float = 0.0
+    # > 0: add MDM's foot contact loss (simdiff.geometric_losses) with this weight: the recovered feet's velocity
+    # where the data's contact labels say they stand, against walks whose legs step in place while the root slides
+    foot_contact_weight: float = 0.0
+    default_guidance: float = MDM_GUIDANCE  # stored in the checkpoint: generation's scale when a caller gives none
     meta: dict[str, Any] = dataclasses.field(default_factory=dict)
 
     def __post_init__(self) -> None:
@@ -101,8 +105,10 @@ class TrainConfig:
         for name in ("lr", "checkpoint_minutes"):
             if not (math.isfinite(getattr(self, name)) and getattr(self, name) > 0):
                 raise ConfigError(f"{name}: expected a positive number, got {getattr(self, name)!r}")
-        if not (math.isfinite(self.velocity_weight) and self.velocity_weight >= 0):
-            raise ConfigError(f"velocity_weight: expected a number >= 0, got {self.velocity_weight!r}")
+        for name in ("velocity_weight", "foot_contact_weight"):
+            if not (math.isfinite(getattr(self, name)) and getattr(self, name) >= 0):
+                raise ConfigError(f"{name}: expected a number >= 0, got {getattr(self, name)!r}")
+        check_guidance(self.default_guidance, "default_guidance")
         if self.ema_decay is not None and not 0.0 < self.ema_decay < 1.0:
             raise ConfigError(f"ema_decay: expected a number in (0, 1) or None, got {self.ema_decay!r}")
 
@@ -238,6 +244,8 @@ def train(config: TrainConfig, progress: Callable[[int, int, float], Any] | None
         net = nn.parallel.DistributedDataParallel(model, device_ids=[local_rank] if device.type == "cuda" else None)
     model.train()
     mean_std = (dataset.mean, dataset.std)
+    geometric = (_foot_contact_term(config.foot_contact_weight, mean_std, device)
+                 if config.foot_contact_weight else None)
     precision = resolve_precision(config.precision, device)  # "auto": bf16 only where the device has it natively
     log.info("precision %s on %s", precision, device)
     autocast = torch.autocast(device_type=device.type, dtype=torch.bfloat16, enabled=precision == "bf16")
@@ -265,7 +273,7 @@ def train(config: TrainConfig, progress: Callable[[int, int, float], Any] | None
                     return net(x_t, t, text, phi=phi, alpha=1.0, frame_mask=mask).float()
 
             loss = diffusion.training_loss(denoiser, motion, mask,  # mask [B,1,1,T] broadcasts over features
-                                           velocity_weight=config.velocity_weight).mean()
+                                           velocity_weight=config.velocity_weight, extra=geometric).mean()
             optimizer.zero_grad(set_to_none=True)
             loss.backward()
             optimizer.step()
@@ -317,6 +325,24 @@ def _should_stop(config: TrainConfig, start: float, distributed: bool, device: t
 
 # ------------------------------------------------------------------------------------------- files
 
+def _foot_contact_term(weight: float, stats: tuple[np.ndarray, np.ndarray], device: torch.device
+                       ) -> Callable[[torch.Tensor, torch.Tensor, torch.Tensor | None], torch.Tensor]:
+    """``weight`` x MDM's foot contact loss, on the network's layout: normalised [B, 263, 1, T] features and a
+    [B, 1, 1, T] frame mask, de-normalised with the training data's Mean/Std before the joints are recovered."""
+    from simdiff.geometric_losses import foot_contact_loss
+
+    mean, std = (torch.as_tensor(np.asarray(a, dtype=np.float32), device=device) for a in stats)
+
+    def term(prediction: torch.Tensor, x0: torch.Tensor, mask: torch.Tensor | None) -> torch.Tensor:
+        def raw(x: torch.Tensor) -> torch.Tensor:
+            return x[:, :, 0, :].transpose(1, 2) * std + mean
+
+        frames = None if mask is None else mask[:, 0, 0, :].bool()
+        return weight * foot_contact_loss(raw(prediction), raw(x0), frames)
+
+    return term
+
+
 def _save(config: TrainConfig, out: Path, model: SimDiffModel, optimizer: torch.optim.Optimizer, ema: EMA | None,
           step: int, history: list[tuple[int, float, float]], stats: tuple[np.ndarray, np.ndarray]) -> Path:
     raw = {n: p.detach().cpu().clone() for n, p in model.named_parameters() if p.requires_grad}
@@ -327,15 +353,16 @@ def _save(config: TrainConfig, out: Path, model: SimDiffModel, optimizer: torch.
     os.replace(tmp, out / STATE_FILE)
     meta = {**config.meta, "mode": config.mode, "steps": step, "dataset": str(config.data),
             "final_loss": history[-1][1] if history else None,
-            **({"velocity_weight": config.velocity_weight} if config.velocity_weight else {})}
+            **({"velocity_weight": config.velocity_weight} if config.velocity_weight else {}),
+            **({"foot_contact_weight": config.foot_contact_weight} if config.foot_contact_weight else {})}
     if ema is not None:
         ema.swap()  # the saved model is the averaged one, as MDM samples from model_avg
     try:
         path = save_checkpoint(out / "model.pt", model, kind="full", schedule=config.schedule, stats=stats,
-                               meta=meta)
+                               meta=meta, default_guidance=config.default_guidance)
         if config.mode == "adapters":
             save_checkpoint(out / "adapters.pt", model, kind="adapters", schedule=config.schedule, stats=stats,
-                            backbone_path=config.init_from, meta=meta)
+                            backbone_path=config.init_from, meta=meta, default_guidance=config.default_guidance)
     finally:
         if ema is not None:
             ema.swap()

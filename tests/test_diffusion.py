@@ -103,6 +103,16 @@ def test_velocity_loss_costs_jitter_more_than_a_smooth_error_and_skips_padding()
     wild[1, :, :, 4:] = 100.0
     torch.testing.assert_close(d.training_loss(lambda xt, t: wild, x0, mask, t=t, velocity_weight=1.0)[1],
                                weighted["jitter"][1])
+    # An extra term (a geometric loss) sees the prediction, the target and the mask, and is added as it is.
+    seen = []
+
+    def extra(prediction, target, m):
+        seen.append((prediction, target, m))
+        return torch.tensor([0.25, 2.0])
+
+    torch.testing.assert_close(d.training_loss(lambda xt, t: jitter, x0, mask, t=t, extra=extra),
+                               plain["jitter"] + torch.tensor([0.25, 2.0]))
+    assert seen[0][0] is jitter and seen[0][1] is x0 and seen[0][2] is mask
 
 
 def test_schedule_config_rejects_bad_values():

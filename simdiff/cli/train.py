@@ -46,6 +46,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--lr", type=float, default=1e-4)
     p.add_argument("--weight-decay", type=float, default=0.0)
     p.add_argument("--ema", type=float, metavar="DECAY", help="keep an EMA of the weights (e.g. 0.9999)")
+    p.add_argument("--foot-contact-loss", type=float, default=0.0, metavar="W",
+                   help="add MDM's foot contact loss (recovered feet's squared velocity, m/frame, where the data's "
+                        "contact labels say they stand) with weight W (default 0)")
     p.add_argument("--velocity-loss", type=float, default=0.0, metavar="W",
                    help="add MDM's velocity loss (L2 of frame-to-frame differences of x0) with weight W (default 0)")
     p.add_argument("--checkpoint-minutes", type=float, default=10.0)
@@ -77,6 +80,8 @@ def build_parser() -> argparse.ArgumentParser:
     a.add_argument("--sim-encoder", choices=("continuous", "categorical"), default="continuous")
     a.add_argument("--placement", choices=("after", "parallel"), default="after")
     a.add_argument("--default-alpha", type=float, default=1.0, help="alpha stored in the checkpoint")
+    p.add_argument("--default-guidance", type=float,
+                   help="classifier-free guidance scale stored in the checkpoint (default: MDM's 2.5)")
     p.add_argument("--meta", default="{}", help="JSON object stored in the checkpoint (e.g. '{\"provisional\": true}')")
     return p
 
@@ -112,11 +117,13 @@ def main(argv: list[str] | None = None) -> int:
                                    default_alpha=args.default_alpha),
             schedule=ScheduleConfig(num_timesteps=args.diffusion_steps), text_encoder_path=args.clip_path,
             tokenizer_path=args.clip_tokenizer_path,
+            **({} if args.default_guidance is None else {"default_guidance": args.default_guidance}),
             steps=args.steps, max_minutes=args.max_minutes, batch_size=args.batch_size, lr=args.lr,
             weight_decay=args.weight_decay, ema_decay=args.ema, checkpoint_minutes=args.checkpoint_minutes,
             log_every=args.log_every, seed=args.seed, pad_to=args.pad_to, min_frames=args.min_frames,
             max_frames=args.max_frames, precision=args.precision,
-            num_workers=args.num_workers, resume=args.resume, velocity_weight=args.velocity_loss, meta=meta)
+            num_workers=args.num_workers, resume=args.resume, velocity_weight=args.velocity_loss,
+            foot_contact_weight=args.foot_contact_loss, meta=meta)
         result = train(config)
     except SimDiffError as exc:
         print(f"simdiff-train: {exc}", file=sys.stderr)

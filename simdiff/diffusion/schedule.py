@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
+from typing import Callable
 
 import numpy as np
 import torch
@@ -116,14 +117,18 @@ class GaussianDiffusion:
 
     def training_loss(self, denoiser, x0: torch.Tensor, mask: torch.Tensor | None = None,
                       t: torch.Tensor | None = None, noise: torch.Tensor | None = None,
-                      generator: torch.Generator | None = None, velocity_weight: float = 0.0) -> torch.Tensor:
+                      generator: torch.Generator | None = None, velocity_weight: float = 0.0,
+                      extra: Callable[[torch.Tensor, torch.Tensor, torch.Tensor | None], torch.Tensor] | None = None
+                      ) -> torch.Tensor:
         """MDM's loss: masked L2 between x0 and denoiser(q_sample(x0, t, noise), t); one value per sample ([B]).
 
         ``denoiser(x_t, t) -> x0`` (conditioning closed over); ``mask`` broadcasts against x0 ([B,1,1,T] for MDM's
         [B,263,1,T]) and marks valid frames. ``t`` and ``noise`` default to fresh draws from ``generator``.
         ``velocity_weight`` > 0 adds that times the masked L2 of the frame-to-frame differences (last axis, pairs of
         valid frames): MDM's velocity loss on the features, which costs frame-to-frame jitter 2-4x more than a
-        smooth error of the same size. Take ``.mean()`` for the batch loss (MDM weights every timestep equally).
+        smooth error of the same size. ``extra(prediction, x0, mask) -> [B]`` is added as it is (a weighted
+        geometric loss, :mod:`simdiff.geometric_losses`). Take ``.mean()`` for the batch loss (MDM weights every
+        timestep equally).
         """
         if t is None:
             t = self.sample_timesteps(x0.shape[0], generator, x0.device)
@@ -135,6 +140,8 @@ class GaussianDiffusion:
         if velocity_weight:
             pair = None if mask is None else torch.logical_and(mask[..., 1:], mask[..., :-1])
             loss = loss + velocity_weight * masked_l2(prediction.diff(dim=-1), x0.diff(dim=-1), pair)
+        if extra is not None:
+            loss = loss + extra(prediction, x0, mask)
         return loss
 
     # --- reverse process ------------------------------------------------------------------------------------------

@@ -75,6 +75,37 @@ def test_velocity_loss_is_validated_and_recorded_in_the_checkpoint(tiny_phi_data
     assert "velocity_weight" not in load_checkpoint(plain / "model.pt").meta
 
 
+def test_foot_contact_loss_and_default_guidance_are_validated_and_reach_the_checkpoint(tiny_dataset, tmp_path):
+    for bad in (dict(foot_contact_weight=-1.0), dict(foot_contact_weight=float("nan")),
+                dict(default_guidance=float("inf"))):
+        with pytest.raises(ConfigError, match=next(iter(bad))):
+            TrainConfig(data=".", out_dir=".", **bad)
+    out = tmp_path / "feet"
+    result = train(TrainConfig(data=str(tiny_dataset), out_dir=str(out), foot_contact_weight=50.0,
+                               default_guidance=1.5, steps=2, lr=1e-3, **TINY_TRAIN))
+    assert result.steps == 2 and np.isfinite(result.final_loss)
+    ckpt = load_checkpoint(out / "model.pt")
+    assert ckpt.meta["foot_contact_weight"] == 50.0 and ckpt.config.default_guidance == 1.5
+
+
+def test_the_foot_contact_term_works_on_the_networks_layout():
+    """Normalised [B, 263, 1, T] features and a [B, 1, 1, T] mask in, weight x the loss on raw features out."""
+    from simdiff.geometric_losses import foot_contact_loss
+    from simdiff.train import _foot_contact_term
+
+    gen = torch.Generator().manual_seed(0)
+    mean, std = torch.randn(263, generator=gen) * 0.1, torch.rand(263, generator=gen) + 0.5
+    x0, pred = torch.randn(2, 263, 1, 12, generator=gen), torch.randn(2, 263, 1, 12, generator=gen)
+    mask = torch.ones(2, 1, 1, 12, dtype=torch.bool)
+    mask[1, ..., 7:] = False
+    term = _foot_contact_term(3.0, (mean.numpy(), std.numpy()), torch.device("cpu"))
+
+    def raw(x):
+        return x[:, :, 0, :].transpose(1, 2) * std + mean
+
+    torch.testing.assert_close(term(pred, x0, mask), 3.0 * foot_contact_loss(raw(pred), raw(x0), mask[:, 0, 0]))
+
+
 def test_adapter_training_without_phi_is_refused(tiny_dataset, tiny_backbone_file, tmp_path):
     with pytest.raises(DatasetError, match="phi"):
         train(TrainConfig(data=str(tiny_dataset), out_dir=str(tmp_path / "o"), mode="adapters",
