@@ -97,6 +97,8 @@ def test_probe_alpha_writes_what_the_bundling_rule_reads(tmp_path):
     calm, full = data["alphas"]["0.0"], data["alphas"]["1.0"]
     assert len(full["rho"]) == 2 * len(probe.JUMPS) and full["samples"] == 2 * len(probe.JUMPS) * 9
     assert calm["wind_mean"] == 0.0 and calm["wind_sign"] == 0.0  # the backbone ignores the wind exactly
+    assert len(full["wind"]) == (len(probe.JUMPS) + 1) * len(probe.WINDS)  # the jumps' and a walk's
+    assert set(full["wind_sign_by_prompt"]) == {*probe.JUMPS, probe.WALK}
     assert all(np.isfinite(v) for v in full["everyday_metrics"].values())
     assert 0.0 <= full["jitter_ratio"] <= 1.0 and full["acceleration"] > 0.0
     bundle = _bundle_module()

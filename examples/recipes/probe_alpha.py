@@ -5,7 +5,8 @@
 Per alpha, over ``--seeds`` samples that share their noise across environments (so each sample is a series):
 Spearman rho of the pelvis apex against |g| for g in {-1.62, -3.71, -9.81, -15, -20} per sample and jump prompt
 (target <= -0.9); the wind's added drift (same sample with and without wind, along the wind) at |w| = 10 N on
-each axis and sign, and the share that follows the wind (target >= 95%); how many samples the physics
+each axis and sign, for the jumps and a walk, and the share that follows the wind (target >= 95%; pooled, and per
+prompt); how many jump samples the physics
 projection would refuse (``check_motion``: teleporting root, bones that change length); and CLoSD floor metrics
 of 2 samples of each of 6 everyday captions at Earth gravity; frame-to-frame smoothness (``smoothness``: the share
 of frames whose pelvis jumps vertically by more than 2 g, and mean joint acceleration) over every sample. Public
@@ -30,6 +31,7 @@ from simdiff.physics.projection import check_motion
 GRAVITIES = (-1.62, -3.71, -9.81, -15.0, -20.0)
 WINDS = ((10.0, 0.0), (-10.0, 0.0), (0.0, 10.0), (0.0, -10.0))
 JUMPS = ("a person jumps in place twice.", "a person jumps forward.")
+WALK = "a person walks forward."  # the wind probe's walk (the full report's wind prompts are a jump and this)
 EVERYDAY = ("a person walks forward.", "a person waves with the right hand.", "a person does a squat.",
             "a person runs forward.", "a person kicks with the left leg.", "a person hops on one foot.")
 
@@ -70,6 +72,11 @@ def probe(model, alpha: float, seeds: int, seconds: float, guidance: float | Non
             out["samples"] += len(motions)
             every += motions
             out["wind"][f"{prompt} {wind}"] = [wind_drift(m, c, wind) for m, c in zip(motions, calm)]
+    # A walk's wind too, as the full report asks: a model can answer jumps and walks differently (the v6 candidate
+    # of the simdiff-small card took the wind's sign in 98% of jumps and drifted its walks against a +x wind).
+    calm = sample(WALK)
+    for wind in WINDS:
+        out["wind"][f"{WALK} {wind}"] = [wind_drift(m, c, wind) for m, c in zip(sample(WALK, wind=wind), calm)]
     everyday = [j for prompt in EVERYDAY for j in sample(prompt, n=2, seed=7)]
     out["refused_everyday"] = _refused(everyday)
     metrics = physics_metrics(everyday)
@@ -78,6 +85,9 @@ def probe(model, alpha: float, seeds: int, seconds: float, guidance: float | Non
     out["jitter_ratio"], out["acceleration"] = float(smooth["jitter_ratio"]), float(smooth["acceleration"])
     drifts = np.concatenate([np.asarray(v) for v in out["wind"].values()])
     out["wind_sign"] = float((drifts > 0).mean())
+    out["wind_sign_by_prompt"] = {p: float((np.concatenate([np.asarray(v) for k, v in out["wind"].items()
+                                                            if k.startswith(f"{p} (")]) > 0).mean())
+                                  for p in (*JUMPS, WALK)}
     out["wind_mean"] = float(drifts.mean())
     rho = np.asarray(out["rho"], dtype=np.float64)
     out["rho_mean"] = float(rho[np.isfinite(rho)].mean()) if np.isfinite(rho).any() else float("nan")  # alpha 0: none
