@@ -25,6 +25,7 @@ import dataclasses
 import functools
 import json
 import logging
+import math
 import os
 import pickle
 import platform
@@ -104,6 +105,9 @@ class EvalConfig:
                 problems.append(f"{name}: expected an integer >= 1, got {value!r}")
         if isinstance(self.timing_threads, bool) or not isinstance(self.timing_threads, int) or self.timing_threads < 0:
             problems.append(f"timing_threads: expected an integer >= 0 (0: every core), got {self.timing_threads!r}")
+        if self.guidance is not None and (isinstance(self.guidance, bool) or not isinstance(self.guidance, (int, float))
+                                          or not math.isfinite(self.guidance)):
+            problems.append(f"guidance: expected a finite number or None (each model's default), got {self.guidance!r}")
         if self.tracked_samples < 0:
             problems.append(f"tracked_samples: expected >= 0, got {self.tracked_samples!r}")
         if self.samples % tm.R_PRECISION_BATCH:

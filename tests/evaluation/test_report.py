@@ -214,6 +214,9 @@ def test_config_refuses_bad_sizes():
         EvalConfig(samplers=("ddim25",))
     with pytest.raises(ConfigError, match="timing_threads"):
         EvalConfig(timing_threads=-1)
+    with pytest.raises(ConfigError, match="guidance: expected a finite number or None"):
+        EvalConfig(guidance=float("nan"))
+    assert EvalConfig().guidance is None and EvalConfig(guidance=1.5).guidance == 1.5
 
 
 def test_cli_help_and_usage_errors(capsys, tmp_path):
