@@ -66,15 +66,13 @@ def probe_guidance(loaded, guidances: list[float], *, data: Path, split: str, sa
                    workers: int, response_seeds: int, seed: int = 0, progress=print) -> dict:
     from simdiff.evaluation.evaluator import load_evaluator
     from simdiff.evaluation.parallel import Workers
-    from simdiff.evaluation.protocol import Generator
+    from simdiff.evaluation.protocol import Generator, evaluation_draws
     from simdiff.evaluation.t2m_dataset import CaptionedMotions
     from simdiff.skeleton import FPS
 
     evaluator = load_evaluator()
     windows = CaptionedMotions(data, split)
-    rng = np.random.default_rng([seed, 0])  # the evaluation's own draw of its first replication
-    order = np.concatenate([rng.permutation(len(windows)) for _ in range(-(-samples // len(windows)))])[:samples]
-    draws = windows.draws(rng, order)
+    draws = evaluation_draws(windows, seed, 0, samples)  # the evaluation's first replication
     prompts, lengths = [d.caption.text for d in draws], [d.length for d in draws]
     walk_prompts = [p for p in LOCOMOTION for _ in range(seeds)]
     alpha = loaded.default_alpha if loaded.has_adapters else 0.0

@@ -605,6 +605,15 @@ class _Sampled:
     refused: int
 
 
+def evaluation_draws(windows: Any, seed: int, rep: int, n: int) -> list[Any]:
+    """The evaluation's ``n`` captioned windows of replication ``rep`` (a :class:`CaptionedMotions`): every entry
+    once in a seeded order before any repeats, each with a random caption and crop. Recipes that compare with a
+    report's rows take their draws from here."""
+    rng = np.random.default_rng([seed, rep])
+    order = np.concatenate([rng.permutation(len(windows)) for _ in range(-(-n // len(windows)))])[:n]
+    return windows.draws(rng, order)
+
+
 #: The name of the categorical variant's rows and model in a run that has one.
 CATEGORICAL = "categorical"
 
@@ -630,9 +639,7 @@ class _Run:
         self.draws = [self._draws(r, n_max if r == 0 else config.samples) for r in range(config.replications)]
 
     def _draws(self, rep: int, n: int) -> list[Any]:
-        rng = np.random.default_rng([self.cfg.seed, rep])
-        order = np.concatenate([rng.permutation(len(self.test)) for _ in range(-(-n // len(self.test)))])[:n]
-        return self.test.draws(rng, order)
+        return evaluation_draws(self.test, self.cfg.seed, rep, n)
 
     def _rows(self, specs: Sequence[RowSpec]) -> list[Row]:
         """Measure table rows together: every row's chunks and tracked-rate projections are jobs of one
