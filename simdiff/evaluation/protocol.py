@@ -960,7 +960,7 @@ def run_evaluation(model: Any = None, data: str | Path = "datasets/library", con
     store = None
     if parts is not None:
         fingerprint = {"config": dataclasses.asdict(config), "model": loaded.name, "meta": loaded.checkpoint.meta,
-                       "data": str(data), "guidance": Generator(loaded, config.guidance).guidance_of()}
+                       "data": str(data), "guidance": loaded.default_guidance if config.guidance is None else config.guidance}
         if variant is not None:  # only then: a one-model run's parts keep the fingerprint they always had
             fingerprint["categorical"] = {"model": variant.name, "meta": variant.checkpoint.meta}
         store = _Parts(Path(parts), fingerprint, resume)
