@@ -194,3 +194,25 @@ def test_promote_swaps_the_adapters_and_keeps_the_binary_variant_loadable(tmp_pa
     with pytest.raises(CheckpointError, match="backbone tensor"):
         bundle.promote(tmp_path / "other" / "model.pt", dest, binary)
     assert (dest / "model.pt").read_bytes() == before
+
+
+def test_bundle_chooses_the_alpha_and_describes_a_merged_adapter_dataset(tmp_path):
+    from simdiff.generation import load_model
+    from simdiff.model import save_checkpoint
+    from tests.model.conftest import randomize_adapters, tiny_model
+
+    run, data = tmp_path / "run", tmp_path / "aug_all"
+    stats = (np.zeros(263, np.float32), np.ones(263, np.float32))
+    save_checkpoint(run / "adapters" / "model.pt", randomize_adapters(tiny_model()), stats=stats,
+                    meta={"steps": 5, "dataset": str(data)})
+    (run / "alpha_val").mkdir(parents=True)
+    (run / "alpha_val" / "results.json").write_text(json.dumps({"table2": [
+        row(0.0, 1.0, 0.8, 1.0, 1.0), row(0.5, 1.0, 0.8, 0.2, 0.2), row(1.0, 1.0, 0.8, 0.5, 0.5)]}))
+    data.mkdir()  # no augment.json in the run: the adapters' dataset is a `simdiff-dataset merge`
+    (data / "merge.json").write_text(json.dumps({"clips": {"train": 12, "val": 0, "test": 0},
+                                                 "sources": ["datasets/a", "datasets/b"]}))
+    path = _bundle_module().bundle(run, tmp_path / "dest")
+    loaded = load_model(path)
+    assert loaded.default_alpha == 0.5 and loaded.checkpoint.meta["augmented_pairs"] == 12
+    card = (path.parent / "MODEL_CARD.md").read_text()
+    assert f"| adapter data | `{data}`: 12 train clips, merged from `datasets/a`, `datasets/b` |" in card

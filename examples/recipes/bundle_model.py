@@ -162,6 +162,14 @@ def bundle(run: Path, dest: Path) -> Path:
     backbone_meta = _json(run / "backbone" / "model.json").get("meta", {})
     library = _json(run / "library" / "library.json")
     augment = _json(run / "diverse" / "augment.json")
+    data_line = (f"`simdiff-dataset augment --setting diverse`: {augment.get('units')} rollouts, {augment.get('kept')} "
+                 f"kept ({augment.get('kept', 0) / max(augment.get('units', 1), 1):.0%}), mode {augment.get('mode')}")
+    if not augment:  # adapters trained on a dataset made outside the recipe (often a `simdiff-dataset merge`)
+        dataset = trained.meta.get("dataset")
+        merged = _json(Path(dataset) / "merge.json") if dataset else {}
+        augment = {"kept": merged.get("clips", {}).get("train")}
+        data_line = (f"`{dataset}`: {augment['kept']} train clips, merged from "
+                     f"{', '.join(f'`{s}`' for s in merged['sources'])}" if merged else f"`{dataset}` (not recorded)")
     walls = stage_minutes(run / "stages.log")
     gpu = torch.cuda.is_available()
     meta = {**trained.meta, "provisional": False, "adapters_trained": True, "default_alpha_rule": "val Table 2 + response",
@@ -187,9 +195,7 @@ def bundle(run: Path, dest: Path) -> Path:
         f"| adapters | {a.sim_encoder} Sim Encoder, placement {a.placement}, "
         f"**default alpha {alpha:g}** (chosen on the validation split, below) |",
         f"| backbone data | built-in library: {library.get('clips')} clips, splits {library.get('splits')} |",
-        f"| adapter data | `simdiff-dataset augment --setting diverse`: {augment.get('units')} rollouts, "
-        f"{augment.get('kept')} kept ({augment.get('kept', 0) / max(augment.get('units', 1), 1):.0%}), "
-        f"mode {augment.get('mode')} |",
+        f"| adapter data | {data_line} |",
         f"| steps | backbone {backbone_meta.get('steps')}, adapters {trained.meta.get('steps')} (backbone frozen) |",
         f"| final loss | backbone {backbone_meta.get('final_loss')}, adapters {trained.meta.get('final_loss')} |",
         f"| wall time (min) | {', '.join(f'{k} {v:.0f}' for k, v in walls.items()) or 'not recorded'} |",
