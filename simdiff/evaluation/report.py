@@ -203,16 +203,30 @@ def _model_cause(results: EvalResults) -> str:
     return ""
 
 
+#: Floor artefacts (mm) below the tables' third decimal count as none: a ratio to a backbone that has none would be
+#: noise over nothing (a 0.007 mm penetration read as "x7e9" once), so such a term is met only if SimDiff has none too.
+FLOOR_RESOLUTION_MM = 1e-3
+
+
+def _floor_term(col: str, sim: Row, base: Row, bound: float) -> tuple[str, bool]:
+    """(the measured text, met) of one relative floor bound (penetration <= 1/3 or sliding <= 1/2 of the backbone)."""
+    s, b = sim.physics[col], base.physics[col]
+    if b < FLOOR_RESOLUTION_MM:
+        return f"{col} {s:.3f} mm (the backbone's {b:.3f}: none to remove)", s < FLOOR_RESOLUTION_MM
+    return f"{col} x{s / b:.2f}", s <= bound * b
+
+
 def _quality_gap(sim: Row, base: Row, sweep: bool) -> str:
     """Which of the quality bounds SimDiff's row misses, each with its two values; where one sample's weight in
     R-precision (1 / (N x R)) exceeds the 0.03 bound, the row cannot resolve that bound, and the gap says so."""
     gaps = []
     for col, bound in (("penetration", 1 / 3), ("sliding", 1 / 2)):
-        s, b = sim.physics[col], base.physics[col]
-        if s > bound * max(b, 1e-12):
-            gaps.append(f"{col} {s:.3f} mm vs the backbone's {b:.3f} mm")
+        if not _floor_term(col, sim, base, bound)[1]:
+            gaps.append(f"{col} {sim.physics[col]:.3f} mm vs the backbone's {base.physics[col]:.3f} mm")
     if gaps:
-        gaps[-1] += (f": the adapters do not remove enough floor contact artefacts at this alpha ({sim.alpha:g})"
+        added = all(base.physics[c] < FLOOR_RESOLUTION_MM for c in ("penetration", "sliding")
+                    if any(g.startswith(c) for g in gaps))
+        gaps[-1] += (f": the adapters {'add floor contact artefacts the backbone does not have' if added else 'do not remove enough floor contact artefacts'} at this alpha ({sim.alpha:g})"
                      + ("; see Table 2 for other scales" if sweep else ""))
     if sim.text and base.text:
         fid_s, fid_b = _mean(sim.text["fid"]), _mean(base.text["fid"])
@@ -242,10 +256,10 @@ def targets(results: EvalResults) -> list[tuple[str, str, bool | None, str]]:
         if sim is None or base is None:
             out.append((name, "not measured", None, cause_sim or "no SimDiff row"))
             continue
-        pen = sim.physics["penetration"] / max(base.physics["penetration"], 1e-12)
-        slide = sim.physics["sliding"] / max(base.physics["sliding"], 1e-12)
-        measured = f"penetration x{pen:.2f}, sliding x{slide:.2f}"
-        ok = pen <= 1 / 3 and slide <= 1 / 2
+        (pen, pen_ok), (slide, slide_ok) = (_floor_term(c, sim, base, bound)
+                                            for c, bound in (("penetration", 1 / 3), ("sliding", 1 / 2)))
+        measured = f"{pen}, {slide}"
+        ok = pen_ok and slide_ok
         if sim.text and base.text:
             fid = _mean(sim.text["fid"]) / max(_mean(base.text["fid"]), 1e-12)
             dr = _mean(sim.text["r_precision_top3"]) - _mean(base.text["r_precision_top3"])

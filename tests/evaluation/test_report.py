@@ -173,6 +173,31 @@ def test_a_quality_miss_names_each_bound_it_misses_and_one_sample_of_r_precision
     assert isinstance(wide, Row)
 
 
+def test_a_backbone_without_floor_artefacts_is_not_divided_by(report):
+    """A backbone with no penetration (below the tables' 0.001 mm) gives no ratio: SimDiff meets that bound only
+    with none either, and a miss says the adapters added it."""
+    from simdiff.evaluation.report import targets
+
+    results, _ = report
+    case = copy.deepcopy(results)
+    base = next(i for i, r in enumerate(case.table1) if r.method == "backbone")
+    sim = next(i for i, r in enumerate(case.table1) if r.method == "simdiff")
+    case.table1[base] = dataclasses.replace(case.table1[base], physics={**case.table1[base].physics,
+                                                                        "penetration": 0.0, "sliding": 1.0})
+    clean = {**case.table1[base].physics, "penetration": 0.0, "sliding": 0.1}
+    case.table1[sim] = dataclasses.replace(case.table1[sim], physics=clean, text=case.table1[base].text)
+    verdict = lambda: [t for t in targets(case) if t[0].startswith("SimDiff vs backbone")][0]
+    _, measured, ok, _ = verdict()
+    assert ok is True and "penetration 0.000 mm (the backbone's 0.000: none to remove)" in measured
+    assert "sliding x0.10" in measured
+    case.table1[sim] = dataclasses.replace(case.table1[sim], physics={**clean, "penetration": 0.007})
+    _, measured, ok, cause = verdict()
+    assert ok is False and "x" not in measured.split(",")[0]  # "penetration 0.007 mm (...)", never "x7e9"
+    assert cause == ("penetration 0.007 mm vs the backbone's 0.000 mm: the adapters add floor contact artefacts "
+                     f"the backbone does not have at this alpha ({case.table1[sim].alpha:g}); see Table 2 for other "
+                     "scales")
+
+
 def test_generator_pairs_noise_and_keeps_input_order(tiny_model):
     gen = Generator(tiny_model, chunk=2)
     prompts = ["a person walks forward.", "a person jumps up high.", "a person squats twice."]
