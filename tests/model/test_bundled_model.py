@@ -17,12 +17,12 @@ def _joints(**kw):
 
 
 def test_default_model_jumps_higher_in_low_gravity():
-    assert load_model(None).default_alpha == 0.85  # the model card's choice (version 4)
+    assert load_model(None).default_alpha == 0.5  # the model card's choice (version 7)
     moon, earth, heavy = (_joints(gravity=g) for g in (-1.62, -9.81, -20.0))
     apex = lambda motions: np.array([pelvis_apex(j) for j in motions])
-    assert (apex(moon) > apex(earth) + 0.05).all()  # every sample: 0.11-0.17 m higher on the Moon
-    assert apex(earth).mean() > apex(heavy).mean()  # and lower at g = -20 on average (1.07 against 1.00 m)
-    # alpha 0.1 (the paper's value) keeps the direction on average (+0.26 m here, one sample's +0.75 m of it)
+    assert (apex(moon) > apex(earth) + 0.2).all()  # every sample: 0.27-0.37 m higher on the Moon
+    assert apex(earth).mean() > apex(heavy).mean()  # and lower at g = -20 on average (1.35 against 1.09 m)
+    # alpha 0.1 (the paper's value) keeps the direction, barely (+0.03 to +0.04 m per sample)
     gain = lambda alpha: (apex(_joints(gravity=-1.62, alpha=alpha)) - apex(_joints(gravity=-9.81, alpha=alpha))).mean()
     assert gain(0.1) > 0.0
 
@@ -30,8 +30,8 @@ def test_default_model_jumps_higher_in_low_gravity():
 def test_default_model_drifts_with_the_wind():
     calm, east, west = (_joints(wind=w) for w in ((0.0, 0.0), (10.0, 0.0), (-10.0, 0.0)))
     dx = lambda j: j[-1, 0, 0] - j[0, 0, 0]  # pelvis displacement along +X, where w_x pushes
-    assert all(dx(e) - dx(c) > 0.3 for e, c in zip(east, calm))  # metres at the default: +0.39 to +0.65
-    assert all(dx(w) - dx(c) < -0.5 for w, c in zip(west, calm))  # -1.18 to -1.79
+    assert all(dx(e) - dx(c) > 0.2 for e, c in zip(east, calm))  # metres at the default: +0.29 to +0.34
+    assert all(dx(w) - dx(c) < -0.4 for w, c in zip(west, calm))  # -0.52 to -0.53
 
 
 def test_alpha_zero_is_the_backbone():
