@@ -225,8 +225,10 @@ def _quality_gap(sim: Row, base: Row, sweep: bool) -> str:
             gaps.append(f"{col} {sim.physics[col]:.3f} mm vs the backbone's {base.physics[col]:.3f} mm")
     if gaps:
         added = all(base.physics[c] < FLOOR_RESOLUTION_MM for c in ("penetration", "sliding")
-                    if any(g.startswith(c) for g in gaps))
-        gaps[-1] += (f": the adapters {'add floor contact artefacts the backbone does not have' if added else 'do not remove enough floor contact artefacts'} at this alpha ({sim.alpha:g})"
+                    if any(g.startswith(c) for g in gaps))  # every missed term: the backbone had none
+        what = ("add floor contact artefacts the backbone does not have" if added
+                else "do not remove enough floor contact artefacts")
+        gaps[-1] += (f": the adapters {what} at this alpha ({sim.alpha:g})"
                      + ("; see Table 2 for other scales" if sweep else ""))
     if sim.text and base.text:
         fid_s, fid_b = _mean(sim.text["fid"]), _mean(base.text["fid"])
