@@ -162,9 +162,11 @@ def bundle(run: Path, dest: Path) -> Path:
     backbone_meta = _json(run / "backbone" / "model.json").get("meta", {})
     library = _json(run / "library" / "library.json")
     augment = _json(run / "diverse" / "augment.json")
-    data_line = (f"`simdiff-dataset augment --setting diverse`: {augment.get('units')} rollouts, {augment.get('kept')} "
-                 f"kept ({augment.get('kept', 0) / max(augment.get('units', 1), 1):.0%}), mode {augment.get('mode')}")
-    if not augment:  # adapters trained on a dataset made outside the recipe (often a `simdiff-dataset merge`)
+    if augment:
+        data_line = (f"`simdiff-dataset augment --setting diverse`: {augment.get('units')} rollouts, "
+                     f"{augment.get('kept')} kept ({augment.get('kept', 0) / max(augment.get('units', 1), 1):.0%}), "
+                     f"mode {augment.get('mode')}")
+    else:  # adapters trained on a dataset made outside the recipe (often a `simdiff-dataset merge`)
         dataset = trained.meta.get("dataset")
         merged = _json(Path(dataset) / "merge.json") if dataset else {}
         augment = {"kept": merged.get("clips", {}).get("train")}
