@@ -17,6 +17,13 @@ filtering, since lower gravity or wind *should* move the body away from the reco
 dropped as capture glitches (a leading or trailing frame that jumps, see ``retarget.valid_span``) are excluded
 from the errors and repeat their nearest simulated frame in ``joints``.
 
+Contacts in MuJoCo are soft: a foot that lands fast sinks into the floor for a frame or two before the contact
+pushes it out (about impact speed x the contact's 0.02 s time constant: 2-6 cm for a stamp at 1-3 m/s, while a
+standing foot sinks under 1 mm). ``joints`` lift any joint below the floor back onto it
+(:func:`settle_on_floor`), and ``contact_depth_mm`` reports the deepest such point. Without it one frame's dip
+would become the clip's floor under HumanML3D's lowest-joint rule (``simdiff.motion.joints_to_features``), and
+every other frame of a simulated clip would hover by that much in training data and PhysDiff's projected samples.
+
 ``d_l2`` is the SimDiff paper's filter distance (mean over frames of the L2 norm of the 263-d feature
 difference), on features normalised with ``stats`` = (mean, std) or a folder holding Mean.npy/Std.npy (the
 paper's threshold 7.0 applies to HumanML3D's Mean/Std). Without stats it is computed on raw features and
@@ -80,6 +87,7 @@ class Projection:
     windows: int = 1  # > 1: simulated as overlapping windows restarted from the reference (dataset use only)
     retimed_flights: int = 0  # flights stretched for a gravity weaker than Earth's (simdiff.physics.retime)
     retimed_s: float = 0.0  # the time they gained in all
+    contact_depth_mm: float = 0.0  # deepest joint below the floor in the simulator (soft contact), lifted in joints
 
     def to_dict(self) -> dict[str, Any]:
         """JSON-ready summary (everything but the joints)."""
@@ -150,6 +158,18 @@ def feature_distance(reference: np.ndarray, simulated: np.ndarray,
     if stats is not None:
         a, b = (a - stats[0]) / stats[1], (b - stats[0]) / stats[1]
     return float(np.linalg.norm(a - b, axis=-1).mean())
+
+
+def settle_on_floor(flat: np.ndarray) -> tuple[np.ndarray, float]:
+    """(joints with every point below the floor y = 0 lifted onto it, the deepest point's depth in m).
+
+    For joints in the floor-flattened, Y-up frame. The dips are the soft contact's transient penetration, not
+    motion (module docstring); they last a frame or two, so lifting the points is a small change of shape there.
+    """
+    out = np.array(flat, dtype=np.float64)
+    depth = max(0.0, -float(out[..., 1].min()))
+    np.maximum(out[..., 1], 0.0, out=out[..., 1])
+    return out, depth
 
 
 def _failed(joints: np.ndarray, reason: str, env: Environment, mode: str, seed: int, start: float) -> Projection:
@@ -242,7 +262,8 @@ def project(joints: Any, env: Environment | None = None, mode: str = "quality", 
     except Exception as exc:  # the contract: a well-formed motion gets a report, never a crash
         log.exception("physics projection failed inside the simulator")
         return _failed(arr, f"simulation error: {type(exc).__name__}: {exc}", env, mode, seed, start)
-    sim = floor.unflatten(from_mujoco(rollout.joints))
+    settled, depth = settle_on_floor(from_mujoco(rollout.joints))
+    sim = floor.unflatten(settled)
     if not np.isfinite(sim).all():
         return _failed(arr, "simulation produced non-finite joint positions", env, mode, seed, start)
     err = np.linalg.norm(sim - clip, axis=-1).mean(axis=-1)
@@ -283,4 +304,5 @@ def project(joints: Any, env: Environment | None = None, mode: str = "quality", 
         max_error_mm=float(err.max() * 1000), max_error_rootrel_mm=float(err_rel.max() * 1000),
         floor_slope=floor.slope, simulated_frames=(first, stop), mass_kg=humanoid.mass, windows=len(spans),
         retimed_flights=len(flights), retimed_s=float(sum(f.retimed_s - f.recorded_s for f in flights)),
+        contact_depth_mm=depth * 1000,
     )

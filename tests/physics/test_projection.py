@@ -125,3 +125,29 @@ def test_assist_force_is_off_by_default_and_its_impulse_is_reported(hop):
     weight = assisted.mass_kg * 9.81
     duration = (len(clip) - 1) / 20
     assert 0.0 < assisted.assist_impulse <= 0.3 * weight * duration + 1e-6  # capped at 30% of body weight
+
+
+def test_settle_on_floor_lifts_only_the_points_below_it():
+    from simdiff.physics.projection import settle_on_floor
+
+    flat = np.zeros((3, 22, 3))
+    flat[..., 1] = 0.5
+    flat[1, 10, 1] = -0.04  # a toe sunk 4 cm into the soft contact for one frame
+    flat[2, 11, 1] = 0.001
+    settled, depth = settle_on_floor(flat)
+    assert depth == pytest.approx(0.04)
+    assert settled[1, 10, 1] == 0.0 and settled[2, 11, 1] == 0.001
+    changed = settled != flat
+    assert changed.sum() == 1 and flat[1, 10, 1] == -0.04  # the input is not modified
+
+
+def test_simulated_joints_never_go_below_the_floor_and_the_contact_depth_is_reported():
+    from simdiff.physics.retarget import fit_floor
+
+    jump = _clip("deepmimic_jump")  # a landing: the soft contact lets the feet sink for a moment
+    result = project(jump, config=TINY)
+    first, stop = result.simulated_frames
+    heights = fit_floor(jump[first:stop]).flatten(result.joints.astype(np.float64))[..., 1]
+    assert heights.min() >= -1e-5
+    assert 0.0 < result.contact_depth_mm < 100.0
+    assert result.to_dict()["contact_depth_mm"] == result.contact_depth_mm
