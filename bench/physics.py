@@ -77,6 +77,7 @@ def _tracking(clips: dict[str, np.ndarray], seeds: list[int], modes: list[str], 
     tracked_rate: dict[str, list[bool]] = {m: [] for m in modes}
     rollouts: list[np.ndarray] = []
     references: list[np.ndarray] = []
+    depths: list[float] = []
     for name, joints in clips.items():
         for mode in modes:
             try:
@@ -88,6 +89,7 @@ def _tracking(clips: dict[str, np.ndarray], seeds: list[int], modes: list[str], 
             tracked_rate[mode] += [r.tracked for r in runs]
             if mode == modes[0]:
                 rollouts += [r.joints for r in runs]
+                depths += [r.contact_depth_mm for r in runs]
                 references.append(joints)
                 if filmstrips is not None:
                     from simdiff.physics.filmstrip import write_filmstrip
@@ -109,6 +111,10 @@ def _tracking(clips: dict[str, np.ndarray], seeds: list[int], modes: list[str], 
               "| motion | penetration mm | floating mm | sliding mm/frame | skating ratio |", "|---|---|---|---|---|",
               *(f"| {label} | {m['penetration']:.2f} | {m['floating']:.2f} | {m['sliding']:.3f} | "
                 f"{m['skating_ratio']:.3f} |" for label, m in (("reference", ref_m), ("rollout", sim_m)))]
+    if depths:
+        lines += ["", f"Soft-contact depth (the deepest a joint sank below the simulator's floor, lifted back onto it "
+                  f"in the rollout, `contact_depth_mm`): median {np.median(depths):.1f} mm, max {max(depths):.1f} mm "
+                  f"over the {len(depths)} {modes[0]} rollouts."]
     return lines
 
 
