@@ -155,7 +155,8 @@ def test_promote_swaps_the_adapters_and_keeps_the_binary_variant_loadable(tmp_pa
     bundle = _bundle_module()
     stats = (np.zeros(263, np.float32), np.ones(263, np.float32))
     dest, binary = tmp_path / "default", tmp_path / "default-binary"
-    save_checkpoint(dest / "model.pt", tiny_model(), stats=stats, meta={"data": "old"})
+    save_checkpoint(dest / "model.pt", tiny_model(), stats=stats,
+                    meta={"data": "old", "version": "1", "backbone": "trained 9 min", "backbone_steps": 99})
     variant = randomize_adapters(tiny_model(sim_encoder="categorical", num_classes=1), seed=3)
     save_checkpoint(binary / "model.pt", variant, kind="adapters", stats=stats, backbone_path=dest / "model.pt")
     retrain = randomize_adapters(tiny_model(), seed=1)  # same backbone (same seed), new adapters
@@ -164,11 +165,13 @@ def test_promote_swaps_the_adapters_and_keeps_the_binary_variant_loadable(tmp_pa
     (tmp_path / "run" / "loss.csv").write_text("step,loss\n1,0.5\n")
 
     assert bundle.main(["--promote", str(tmp_path / "run" / "model.pt"), "--dest", str(dest),
-                        "--binary", str(binary), "--note", "new data"]) == 0
+                        "--binary", str(binary), "--note", "new data", "--version", "2"]) == 0
     promoted = load_model(dest / "model.pt")
     up = next(iter(promoted.checkpoint.model.adapters.layers[0].values())).up.weight
     assert torch.equal(up, next(iter(retrain.adapters.layers[0].values())).up.weight)
-    assert promoted.checkpoint.meta["data"] == "new data" and promoted.checkpoint.meta["velocity_weight"] == 1.0
+    meta = promoted.checkpoint.meta
+    assert meta["data"] == "new data" and meta["velocity_weight"] == 1.0 and meta["version"] == "2"
+    assert meta["backbone"] == "trained 9 min" and meta["backbone_steps"] == 99  # the same backbone, still described
     assert (dest / "loss.csv").is_file()
     assert promoted.default_guidance == 1.5  # the retrain's own, not reset to MDM's by the re-save
     reloaded = load_model(binary / "model.pt")  # its SHA-256 reference now names the new file

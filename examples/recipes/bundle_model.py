@@ -243,15 +243,20 @@ def bundle_binary(run: Path, dest: Path, backbone: Path) -> Path:
     return path
 
 
+_BACKBONE_META = ("backbone", "backbone_steps")
+
+
 def promote(checkpoint: Path, dest: Path, binary: Path | None = None, note: str | None = None,
-            alpha_val: Path | None = None) -> Path:
+            alpha_val: Path | None = None, version: str | None = None) -> Path:
     """Bundle an adapter retrain of the bundled model (``simdiff-train --mode adapters --init-from DEST/model.pt``)
     in place of ``DEST/model.pt``, and re-point the adapter-only ``binary`` variant at the new file.
 
     Refused unless the retrain's frozen backbone and Mean/Std equal the bundled file's tensor for tensor: the
     binary variant's adapters were trained on that backbone, and its SHA-256 reference is only rewritten when the
     weights it names are unchanged. The loss curve is copied beside the model; the card (its measurements) is the
-    author's to update, so it is left as it is. ``note`` goes into the checkpoint's meta as ``data``. With
+    author's to update, so it is left as it is. ``note`` goes into the checkpoint's meta as ``data`` and ``version``
+    as ``version``; the bundled file's description of its backbone (``backbone``, ``backbone_steps``) is kept, since
+    the weights it describes are the same. With
     ``alpha_val`` (a folder holding ``simdiff-eval --split val``'s ``results.json`` and probe_alpha.py's
     ``response.json``) the default alpha is chosen by the same rule as :func:`bundle` and its table printed; without
     it the retrain's own default alpha is kept."""
@@ -274,8 +279,13 @@ def promote(checkpoint: Path, dest: Path, binary: Path | None = None, note: str 
     if not (np.array_equal(new.mean, old.mean) and np.array_equal(new.std, old.std)):
         raise CheckpointError(f"{checkpoint}: Mean/Std differ from {dest / 'model.pt'}'s")
     meta = {**new.meta, "provisional": False, "adapters_trained": True, "promoted_from": str(checkpoint)}
+    for key in _BACKBONE_META:  # the same weights, checked above: their description still holds
+        if key in old.meta:
+            meta[key] = old.meta[key]
     if note:
         meta["data"] = note
+    if version:
+        meta["version"] = version
     model = new.model
     if alpha_val is not None:
         alpha, lines = choose_alpha(_json(alpha_val / "results.json"), _json(alpha_val / "response.json") or None)
@@ -302,6 +312,7 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--binary", type=Path, metavar="DIR",
                    help="with --promote: the adapter-only variant to re-point at the new DEST/model.pt")
     p.add_argument("--note", help="with --promote: the checkpoint meta's 'data' line")
+    p.add_argument("--version", help="with --promote: the checkpoint meta's 'version' (the model card's name for it)")
     p.add_argument("--alpha-val", type=Path, metavar="DIR",
                    help="with --promote: choose the default alpha from DIR/results.json and DIR/response.json")
     p.add_argument("--dest", type=Path, required=True, help="model folder to write (e.g. simdiff/assets/models/X)")
@@ -310,14 +321,15 @@ def main(argv: list[str] | None = None) -> int:
     args = p.parse_args(argv)
     if (args.run is None) == (args.promote is None):
         p.error("give one of --run and --promote")
-    given = [f"--{n.replace('_', '-')}" for n in ("binary", "note", "alpha_val") if getattr(args, n) is not None]
+    given = [f"--{n.replace('_', '-')}" for n in ("binary", "note", "alpha_val", "version")
+             if getattr(args, n) is not None]
     if args.promote is None and given:
         p.error(f"{', '.join(given)}: only with --promote")
     from simdiff.errors import SimDiffError
 
     try:
         if args.promote is not None:
-            print("bundled:", promote(args.promote, args.dest, args.binary, args.note, args.alpha_val))
+            print("bundled:", promote(args.promote, args.dest, args.binary, args.note, args.alpha_val, args.version))
         elif args.binary_backbone is not None:
             print("bundled:", bundle_binary(args.run, args.dest, args.binary_backbone))
         else:
