@@ -24,6 +24,7 @@ from simdiff.skeleton import (
     KINEMATIC_CHAINS,
     LEFT_FOOT,
     LEG_SCALE_JOINTS,
+    MIRROR_JOINTS,
     NUM_JOINTS,
     PARENTS,
     RAW_OFFSETS,
@@ -81,6 +82,63 @@ def features_to_joints(features: Any) -> Any:
     local = rot.quat_rotate(inv_quat[..., None, :], ric)
     offset_xz = xp.stack((r_pos[..., 0], 0 * r_pos[..., 0], r_pos[..., 2]), -1)
     return xp.concatenate((r_pos[..., None, :], local + offset_xz[..., None, :]), -2)
+
+
+# ----------------------------------------------------------------------------------------------------- mirror
+def _mirror_channels() -> tuple[np.ndarray, np.ndarray]:
+    """(source channel, sign) per feature channel of the mirror image in the x = 0 plane (see mirror_features)."""
+    perm, sign = np.arange(FEATURE_DIM), np.ones(FEATURE_DIM, dtype=_F32)
+    sign[ROOT_ROT_VEL] = -1.0  # a yaw turns the other way
+    sign[ROOT_LIN_VEL.start] = -1.0  # facing-frame x velocity
+    blocks = ((RIC, 1, 3, (-1, 1, 1)), (LOCAL_VEL, 0, 3, (-1, 1, 1)),
+              # rot6d = columns 0 and 1 of R; the mirror's rotation is M R M (M = diag(-1, 1, 1)): column 0 becomes
+              # -M c0 = (x, -y, -z), column 1 M c1 = (-x, y, z)
+              (ROT6D, 1, 6, (1, -1, -1, -1, 1, 1)))
+    for block, first, width, signs in blocks:  # first: the block's first joint (ric and rot6d skip the root)
+        for j in range(first, NUM_JOINTS):
+            dst = block.start + (j - first) * width
+            src = block.start + (MIRROR_JOINTS[j] - first) * width
+            perm[dst:dst + width] = np.arange(src, src + width)
+            sign[dst:dst + width] = signs
+    contacts = np.arange(FOOT_CONTACT.start, FOOT_CONTACT.stop)  # left ankle, left foot, right ankle, right foot
+    perm[FOOT_CONTACT] = np.concatenate((contacts[2:], contacts[:2]))
+    return perm, sign
+
+
+_MIRROR_PERM, _MIRROR_SIGN = _mirror_channels()
+
+
+def mirror_joints(joints: Any) -> Any:
+    """(..., 22, 3) joint positions -> their mirror image in the x = 0 plane (+X is the body's left), left and
+    right joints swapped. numpy or torch."""
+    if tuple(joints.shape[-2:]) != (NUM_JOINTS, 3):
+        raise InvalidMotionError(f"joints: expected shape (..., {NUM_JOINTS}, 3), got {tuple(joints.shape)}")
+    xp = rot.array_module(joints)
+    if xp is not np:  # torch
+        return joints[..., list(MIRROR_JOINTS), :] * xp.tensor([-1.0, 1.0, 1.0], dtype=joints.dtype,
+                                                                 device=joints.device)
+    joints = np.asarray(joints)
+    return joints[..., list(MIRROR_JOINTS), :] * np.array([-1.0, 1.0, 1.0], dtype=joints.dtype)
+
+
+def mirror_features(features: Any) -> Any:
+    """(..., T, 263) features -> the features of the mirror image, channel by channel; numpy or torch.
+
+    Exact: ``features_to_joints(mirror_features(f)) == mirror_joints(features_to_joints(f))`` up to rounding, and
+    the mirror of the mirror is the clip itself. Re-encoding mirrored joints with ``joints_to_features`` is not
+    the same thing: its retargeting to HumanML3D's template (whose left and right bones differ by up to 1.3 cm)
+    turns the mirrored clip's heading a little, which moves a long walk's root tens of centimetres sideways, and
+    it drops a frame. The rotation channels map as the feature IK maps them (its raw offsets are left/right
+    symmetric, and the official swapped-hip facing direction mirrors to the mirrored one).
+    """
+    if features.shape[-1] != FEATURE_DIM:
+        raise InvalidMotionError(f"features: expected shape (..., T, {FEATURE_DIM}), got {tuple(features.shape)}")
+    xp = rot.array_module(features)
+    if xp is not np:  # torch
+        return (features[..., xp.as_tensor(_MIRROR_PERM, device=features.device)]
+                * xp.as_tensor(_MIRROR_SIGN, dtype=features.dtype, device=features.device))
+    features = np.asarray(features)
+    return features[..., _MIRROR_PERM] * _MIRROR_SIGN.astype(features.dtype)
 
 
 # ----------------------------------------------------------------------------------------------- joints -> features

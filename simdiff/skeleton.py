@@ -86,6 +86,13 @@ TEMPLATE_OFFSETS.setflags(write=False)
 LEFT_FOOT: tuple[int, int] = (7, 10)  # left ankle, left foot
 RIGHT_FOOT: tuple[int, int] = (8, 11)  # right ankle, right foot
 FOOT_JOINTS: tuple[int, ...] = (7, 10, 8, 11)
+#: Left/right joint pairs (hip, knee, ankle, foot, collar, shoulder, elbow, wrist); the spine has none.
+LEFT_RIGHT_PAIRS: tuple[tuple[int, int], ...] = ((1, 2), (4, 5), (7, 8), (10, 11), (13, 14), (16, 17), (18, 19),
+                                                 (20, 21))
+#: Joint order of the mirror image: joint i of a mirrored motion is joint MIRROR_JOINTS[i] of the original with x
+#: negated (+X is the body's left, so a reflection in the body's sagittal plane swaps every pair).
+MIRROR_JOINTS: tuple[int, ...] = tuple(
+    next((b if j == a else a for a, b in LEFT_RIGHT_PAIRS if j in (a, b)), j) for j in range(NUM_JOINTS))
 #: r_hip, l_hip, r_shoulder, l_shoulder: HumanML3D's face_joint_indx, used to find the facing direction.
 FACE_JOINTS: tuple[int, int, int, int] = (2, 1, 17, 16)
 #: Joints whose bone lengths set the leg-length ratio in retargeting (right knee, right ankle).

@@ -15,6 +15,8 @@ from simdiff.motion import (
     canonicalize,
     features_to_joints,
     joints_to_features,
+    mirror_features,
+    mirror_joints,
 )
 from simdiff.skeleton import FACE_JOINTS, TEMPLATE_JOINTS
 from tests.conftest import shared_path
@@ -155,3 +157,43 @@ def test_features_to_joints_rejects_bad_input():
     bad[2, 5] = np.inf
     with pytest.raises(InvalidMotionError, match="NaN or inf"):
         features_to_joints(bad)
+
+
+@pytest.mark.parametrize("name", CLIPS)
+def test_mirror_features_is_the_mirror_image_of_a_real_clip(name):
+    joints, golden = golden_pair(name)
+    mirrored = mirror_features(golden)
+    assert mirrored.shape == golden.shape and mirrored.dtype == np.float32
+    np.testing.assert_array_equal(mirror_features(mirrored), golden)  # an involution
+    # decoding commutes with the mirror, exactly
+    np.testing.assert_allclose(features_to_joints(mirrored), mirror_joints(features_to_joints(golden)),
+                               atol=1e-6, rtol=0)
+    # and it agrees with HumanML3D's own route, re-encoding the mirrored mocap, up to its retargeting to a template
+    # whose left and right bones differ (a wrong sign on a rot6d column would differ by ~1)
+    encoded = joints_to_features(mirror_joints(joints))
+    for block, median, worst in ((ROT6D, 0.003, 0.1), (RIC, 0.01, 0.05), (LOCAL_VEL, 0.005, 0.03)):
+        diff = np.abs(mirrored[:, block] - encoded[:, block])
+        assert np.median(diff) <= median and diff.max() <= worst, (block, np.median(diff), diff.max())
+
+
+def test_mirror_swaps_sides_and_turns():
+    turning = spinning_clip(turns=0.5)
+    feats = joints_to_features(turning)
+    mirrored = mirror_features(feats)
+    np.testing.assert_array_equal(mirrored[:, ROOT_ROT_VEL], -feats[:, ROOT_ROT_VEL])
+    np.testing.assert_array_equal(mirrored[:, FOOT_CONTACT], feats[:, FOOT_CONTACT][:, [2, 3, 0, 1]])
+    joints = features_to_joints(feats)
+    left_hand = joints[:, 20]
+    np.testing.assert_allclose(features_to_joints(mirrored)[:, 21], left_hand * [-1, 1, 1], atol=1e-6)
+
+
+def test_mirror_torch_matches_numpy_and_rejects_bad_shapes():
+    _, golden = golden_pair("cmu_02_01")
+    batch = torch.from_numpy(np.stack([golden[:28], golden[28:56]]))
+    np.testing.assert_array_equal(mirror_features(batch).numpy(), mirror_features(batch.numpy()))
+    joints = features_to_joints(golden[:10])
+    np.testing.assert_array_equal(mirror_joints(torch.from_numpy(joints)).numpy(), mirror_joints(joints))
+    with pytest.raises(InvalidMotionError, match="263"):
+        mirror_features(np.zeros((5, 262)))
+    with pytest.raises(InvalidMotionError, match="22, 3"):
+        mirror_joints(np.zeros((5, 21, 3)))

@@ -22,3 +22,10 @@ def test_tree_is_consistent():
     np.testing.assert_allclose(
         np.linalg.norm(skeleton.TEMPLATE_OFFSETS, axis=1), skeleton.TEMPLATE_BONE_LENGTHS, atol=1e-12
     )
+
+
+def test_mirror_order_swaps_every_left_joint_with_its_right_one():
+    names = skeleton.JOINT_NAMES
+    for j, m in enumerate(skeleton.MIRROR_JOINTS):
+        assert skeleton.MIRROR_JOINTS[m] == j
+        assert names[m] == names[j].replace("left", "@").replace("right", "left").replace("@", "right")

@@ -10,6 +10,7 @@ Examples:
       # more wind on walks only; seed 1 keeps its clip ids apart from a seed-0 run's, so the two merge
   simdiff-dataset augment HumanML3D/ --out aug --setting diverse --ray ray://head:10001   # on a Ray cluster
   simdiff-dataset merge datasets/aug_jumps datasets/aug_everyday --out datasets/aug_all     # one folder of both
+  simdiff-dataset mirror datasets/aug_all --out datasets/aug_all_m          # mirror images (M<id>, w_x negated)
   simdiff-dataset sheet --out docs/library_families.png                          # contact sheet of every family
 """
 from __future__ import annotations
@@ -62,6 +63,9 @@ def _parser() -> argparse.ArgumentParser:
     merge.add_argument("sources", nargs="+", help="dataset folders with the same Mean/Std and distinct clip ids")
     merge.add_argument("--out", required=True, help="output folder (must not exist, or be empty)")
     merge.add_argument("--copy", action="store_true", help="copy every file (default: hard links where possible)")
+    mirror = sub.add_parser("mirror", help="the mirror image of every clip (ids M<id>; left/right and w_x swapped)")
+    mirror.add_argument("src", help="dataset folder to mirror")
+    mirror.add_argument("--out", required=True, help="output folder (must not exist, or be empty)")
     sheet = sub.add_parser("sheet", help="render a contact sheet PNG of every library family")
     sheet.add_argument("--out", required=True)
     sheet.add_argument("--seed", type=int, default=0)
@@ -81,6 +85,10 @@ def main(argv: list[str] | None = None) -> int:
             from simdiff.data.library.sheet import contact_sheet
 
             summary = {"png": str(contact_sheet(args.out, seed=args.seed))}
+        elif args.command == "mirror":
+            from simdiff.data.mirror import mirror_dataset
+
+            summary = mirror_dataset(args.src, args.out)
         elif args.command == "merge":
             from simdiff.data.merge import merge_datasets
 

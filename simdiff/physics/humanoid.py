@@ -31,8 +31,8 @@ import numpy as np
 
 from simdiff.physics.environment import Environment
 from simdiff.physics.frames import to_mujoco
-from simdiff.skeleton import (JOINT_NAMES, NUM_JOINTS, PARENTS, TEMPLATE_BONE_LENGTHS, TEMPLATE_JOINTS, bone_lengths,
-                              children)
+from simdiff.skeleton import (JOINT_NAMES, LEFT_RIGHT_PAIRS, NUM_JOINTS, PARENTS, TEMPLATE_BONE_LENGTHS,
+                              TEMPLATE_JOINTS, bone_lengths, children)
 
 TEMPLATE_MASS = 72.0  # kg at template size (humenv's 71.8 kg anchor)
 
@@ -77,7 +77,6 @@ LIMITS = {
     "elbow": (None, (-160, 10), None),
 }
 
-_PAIRS = ((1, 2), (4, 5), (7, 8), (10, 11), (13, 14), (16, 17), (18, 19), (20, 21))
 _FEET = {7: 10, 8: 11}  # ankle -> foot joint
 _LIMB_BONES = (4, 5, 7, 8, 18, 19, 20, 21)  # thigh, shank, upper arm, forearm: hang straight down at rest
 
@@ -141,7 +140,7 @@ class BodyMeasure:
         joints = np.asarray(joints, dtype=np.float64)
         per_frame = bone_lengths(joints)  # (T, 22)
         lengths = np.median(per_frame, axis=0)
-        for a, b in _PAIRS:
+        for a, b in LEFT_RIGHT_PAIRS:
             lengths[a] = lengths[b] = 0.5 * (lengths[a] + lengths[b])
         directions = template_directions()
         directions[[3, 1, 2]] = _branch_directions(joints, 0, 1, 2, (3, 1, 2))
@@ -198,7 +197,7 @@ def _symmetric(dirs: np.ndarray) -> np.ndarray:
     """Average each left/right pair of bone directions (mirrored) and put the spine in the symmetry plane."""
     dirs = np.array(dirs, dtype=np.float64)
     mirror = np.array([-1.0, 1.0, 1.0])
-    for a, b in _PAIRS:
+    for a, b in LEFT_RIGHT_PAIRS:
         dirs[a] = 0.5 * (dirs[a] + dirs[b] * mirror)
         dirs[b] = dirs[a] * mirror
     for i in (3, 6, 9, 12, 15):

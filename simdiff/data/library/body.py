@@ -14,13 +14,12 @@ import dataclasses
 import numpy as np
 from scipy.ndimage import gaussian_filter1d, maximum_filter1d
 
-from simdiff.skeleton import FACE_JOINTS, NUM_JOINTS, PARENTS, TEMPLATE_BONE_LENGTHS, TEMPLATE_JOINTS
+from simdiff.skeleton import FACE_JOINTS, MIRROR_JOINTS, NUM_JOINTS, PARENTS, TEMPLATE_BONE_LENGTHS, TEMPLATE_JOINTS
 
 SIDES = ("left", "right")
 # joint indices per side: hip, knee, ankle, toe, collar, shoulder, elbow, wrist
 LEG = {"left": (1, 4, 7, 10), "right": (2, 5, 8, 11)}
 ARM = {"left": (13, 16, 18, 20), "right": (14, 17, 19, 21)}
-_MIRROR = (0, 2, 1, 3, 5, 4, 6, 8, 7, 9, 11, 10, 12, 14, 13, 15, 17, 16, 19, 18, 21, 20)
 
 
 def rot_x(a: np.ndarray) -> np.ndarray:
@@ -49,7 +48,7 @@ def _rest_offsets() -> np.ndarray:
     forward = np.cross([0.0, 1.0, 0.0], across)
     yaw = np.arctan2(forward[0], forward[2])
     joints = joints @ rot_y(-yaw).T
-    mirrored = joints[list(_MIRROR)] * np.array([-1.0, 1.0, 1.0])
+    mirrored = joints[list(MIRROR_JOINTS)] * np.array([-1.0, 1.0, 1.0])
     sym = 0.5 * (joints + mirrored)
     offsets = np.zeros((NUM_JOINTS, 3))
     for j in range(1, NUM_JOINTS):
