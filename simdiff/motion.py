@@ -126,7 +126,7 @@ def mirror_features(features: Any) -> Any:
 
     Exact: ``features_to_joints(mirror_features(f)) == mirror_joints(features_to_joints(f))`` up to rounding, and
     the mirror of the mirror is the clip itself. Re-encoding mirrored joints with ``joints_to_features`` is not
-    the same thing: its retargeting to HumanML3D's template (whose left and right bones differ by up to 1.3 cm)
+    the same thing: its retargeting to HumanML3D's template (whose left and right bones differ by up to 9 mm)
     turns the mirrored clip's heading a little, which moves a long walk's root tens of centimetres sideways, and
     it drops a frame. The rotation channels map as the feature IK maps them (its raw offsets are left/right
     symmetric, and the official swapped-hip facing direction mirrors to the mirrored one).

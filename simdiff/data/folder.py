@@ -8,12 +8,15 @@ A dataset folder holds ``new_joints/<id>.npy`` (T,22,3), ``new_joint_vecs/<id>.n
 """
 from __future__ import annotations
 
+import contextlib
 import dataclasses
 import json
 import math
 import os
+import shutil
+import tempfile
 from pathlib import Path
-from typing import Any, Iterable, Sequence
+from typing import Any, Iterable, Iterator, Sequence
 
 import numpy as np
 
@@ -170,3 +173,26 @@ def write_npy(path: Path, array: np.ndarray) -> None:
     tmp = path.with_name(f".{path.stem}.{os.getpid()}.tmp.npy")
     np.save(tmp, np.ascontiguousarray(array, dtype=np.float32))
     os.replace(tmp, path)
+
+
+def check_new_folder(out: Path, what: str) -> None:
+    """Refuse an ``out`` that exists and is not an empty folder: ``what`` (a command) writes a new one."""
+    if out.exists() and (not out.is_dir() or any(out.iterdir())):
+        raise DatasetError(f"out: {out} exists and is not empty; {what} writes a new folder")
+
+
+@contextlib.contextmanager
+def built_beside(out: Path, what: str, suffix: str) -> Iterator[Path]:
+    """A temporary folder beside ``out`` (``.<name>.*<suffix>``) to write into; it is renamed to ``out`` when the
+    block finishes and removed if it fails, so a failed run leaves nothing half-written under ``out``."""
+    check_new_folder(out, what)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    tmp = Path(tempfile.mkdtemp(prefix=f".{out.name}.", suffix=suffix, dir=out.parent))
+    try:
+        yield tmp
+        if out.is_dir():
+            out.rmdir()  # empty (checked above)
+        os.replace(tmp, out)
+    except BaseException:
+        shutil.rmtree(tmp, ignore_errors=True)
+        raise

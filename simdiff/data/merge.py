@@ -11,7 +11,6 @@ from __future__ import annotations
 
 import os
 import shutil
-import tempfile
 from pathlib import Path
 from typing import Any, Sequence
 
@@ -42,8 +41,7 @@ def merge_datasets(sources: Sequence[str | Path], out: str | Path, *, copy: bool
     resolved = [s.resolve() for s in srcs]
     if len(set(resolved)) != len(resolved):
         raise ConfigError(f"sources: a folder is named twice: {[str(s) for s in srcs]}")
-    if out.exists() and (not out.is_dir() or any(out.iterdir())):
-        raise DatasetError(f"out: {out} exists and is not empty; merge writes a new folder")
+    folder.check_new_folder(out, "merge")
     for src in srcs:
         if not src.is_dir():
             raise DatasetError(f"sources: dataset folder {src} does not exist")
@@ -73,9 +71,7 @@ def merge_datasets(sources: Sequence[str | Path], out: str | Path, *, copy: bool
             splits[split].extend(ids)
             per_source[str(src)][split] = len(ids)
 
-    out.parent.mkdir(parents=True, exist_ok=True)
-    tmp = Path(tempfile.mkdtemp(prefix=f".{out.name}.", suffix=".merging", dir=out.parent))
-    try:
+    with folder.built_beside(out, "merge", ".merging") as tmp:
         for clip_id, src in owner.items():
             for sub, suffix in PER_CLIP_FILES:
                 path = src / sub / f"{clip_id}{suffix}"
@@ -88,12 +84,6 @@ def merge_datasets(sources: Sequence[str | Path], out: str | Path, *, copy: bool
         record = {"sources": [str(s) for s in srcs], "clips": {k: len(v) for k, v in splits.items()},
                   "per_source": per_source, "files": "copied" if copy else "hard-linked where possible"}
         folder.write_json(tmp / MERGE_RECORD, record)
-        if out.is_dir():
-            out.rmdir()  # empty (checked above)
-        os.replace(tmp, out)
-    except BaseException:
-        shutil.rmtree(tmp, ignore_errors=True)
-        raise
     return record
 
 

@@ -19,10 +19,8 @@ over 9 s (measured on the library): the very drift the wind condition is about.
 """
 from __future__ import annotations
 
-import os
 import re
 import shutil
-import tempfile
 from pathlib import Path
 from typing import Any
 
@@ -105,8 +103,7 @@ def mirror_dataset(src: str | Path, out: str | Path) -> dict[str, Any]:
     src, out = Path(src), Path(out)
     if not src.is_dir():
         raise DatasetError(f"src: dataset folder {src} does not exist")
-    if out.exists() and (not out.is_dir() or any(out.iterdir())):
-        raise DatasetError(f"out: {out} exists and is not empty; mirror writes a new folder")
+    folder.check_new_folder(out, "mirror")
     folder.load_stats_files(src)  # checked before any work
     splits = {split: folder.read_split(src, split) for split in folder.SPLITS}
     already = sorted(i for ids in splits.values() for i in ids if i.startswith(MIRROR_PREFIX)
@@ -114,9 +111,7 @@ def mirror_dataset(src: str | Path, out: str | Path) -> dict[str, Any]:
     if already:
         raise DatasetError(f"{src}: already holds mirror images ({already[0]!r} beside its source); "
                            f"mirroring it again would write clips that exist")
-    out.parent.mkdir(parents=True, exist_ok=True)
-    tmp = Path(tempfile.mkdtemp(prefix=f".{out.name}.", suffix=".mirroring", dir=out.parent))
-    try:
+    with folder.built_beside(out, "mirror", ".mirroring") as tmp:
         written: dict[str, list[str]] = {}
         for split, ids in splits.items():
             written[split] = sorted(mirror_clip(src, tmp, clip_id) for clip_id in ids)
@@ -126,10 +121,4 @@ def mirror_dataset(src: str | Path, out: str | Path) -> dict[str, Any]:
         record = {"source": str(src), "clips": {k: len(v) for k, v in written.items()},
                   "prefix": MIRROR_PREFIX, "wind": "w_x negated, w_y and gravity kept"}
         folder.write_json(tmp / MIRROR_RECORD, record)
-        if out.is_dir():
-            out.rmdir()  # empty (checked above)
-        os.replace(tmp, out)
-    except BaseException:
-        shutil.rmtree(tmp, ignore_errors=True)
-        raise
     return record
