@@ -4,13 +4,12 @@ HumanML3D doubles its data with mirrored copies (ids prefixed ``M``): every join
 left), left and right joints swapped, "left" and "right" swapped in the captions. For simulator-augmented data the
 environment is reflected too: wind along +X (w_x) becomes wind along -X; w_y (along +Z) and gravity are unchanged.
 The humanoid is left/right symmetric by construction (``simdiff.physics.humanoid`` averages each pair of bones), so
-the mirror of a tracked rollout under (g, w_x, w_y) is a rollout the same controller could have produced under
-(g, -w_x, w_y): a physically valid sample, not an approximation.
+the mirror of a tracked rollout under (g, w_x, w_y) is a tracked rollout of the mirrored reference under
+(g, -w_x, w_y) (with mirrored planner noise): a physically valid sample, not an approximation.
 
-Why it matters for the adapters: physics is symmetric under the reflection, but a few hundred rollouts are not.
-A model trained on them can learn a response to the wind's size that ignores its sign (a walk that drifts along +X
-under either lateral wind); with every clip present in both images, the data's mean response to w_x is odd in w_x
-by construction.
+Why it matters for the adapters: physics is symmetric under the reflection, but a few hundred rollouts are not,
+and a model trained on them can learn a response to w_x that is not odd in it; with every clip present in both
+images, the data's mean response to a lateral wind is odd in w_x by construction.
 
 The features are mirrored channel by channel (:func:`simdiff.motion.mirror_features`), which is exact and keeps
 every frame; re-encoding mirrored joints, as the HumanML3D scripts do with raw mocap, would retarget them to its
@@ -23,7 +22,6 @@ import re
 import shutil
 from pathlib import Path
 from typing import Any
-
 
 from simdiff.data import folder
 from simdiff.errors import DatasetError
@@ -106,8 +104,8 @@ def mirror_dataset(src: str | Path, out: str | Path) -> dict[str, Any]:
     folder.check_new_folder(out, "mirror")
     folder.load_stats_files(src)  # checked before any work
     splits = {split: folder.read_split(src, split) for split in folder.SPLITS}
-    already = sorted(i for ids in splits.values() for i in ids if i.startswith(MIRROR_PREFIX)
-                     and i[len(MIRROR_PREFIX):] in {j for v in splits.values() for j in v})
+    listed = {i for ids in splits.values() for i in ids}
+    already = sorted(i for i in listed if i.startswith(MIRROR_PREFIX) and i[len(MIRROR_PREFIX):] in listed)
     if already:
         raise DatasetError(f"{src}: already holds mirror images ({already[0]!r} beside its source); "
                            f"mirroring it again would write clips that exist")
