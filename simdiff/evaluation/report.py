@@ -243,6 +243,29 @@ def _quality_gap(sim: Row, base: Row, sweep: bool) -> str:
     return "; ".join(gaps)
 
 
+def _wind_miss(w: dict[str, Any]) -> str:
+    """Where a wind target's misses lie: for each setting at the strongest |w| with a drift against the wind, how
+    many samples, and whether most seeds go against it there (the response has the wrong sign) or only a few do,
+    the rest drifting with it (outliers)."""
+    strongest = w["strongest"]
+    parts = []
+    for axis in ("x", "y"):
+        for wind, drifts in zip(w[axis]["winds"], w[axis]["drift"]):
+            if abs(wind) != strongest:
+                continue
+            along = np.asarray(drifts, dtype=float) * np.sign(wind)
+            wrong = int((along <= 0).sum())  # sign_agreement counts strictly positive drifts as right
+            if not wrong:
+                continue
+            # y is +Z of the canonical frame, the way the motion faces at its first frame
+            facing = "" if axis == "x" else (" (against the first frame's facing)" if wind < 0 else " (from behind)")
+            kind = ("the response has the wrong sign there" if 2 * wrong > along.size else
+                    f"outliers: the median is {np.median(along):+.2f} m along the wind")
+            parts.append(f"w_{axis} {wind:+g} N{facing}: {wrong} of {along.size} drift against the wind "
+                         f"(down to {along.min():+.2f} m; {kind})")
+    return "; ".join(parts) if parts else "no sample drifts against the wind"
+
+
 def targets(results: EvalResults) -> list[tuple[str, str, bool | None, str]]:
     """(target, measured, met (None = no verdict: not measured, or not measured reliably), cause of a miss or of
     no verdict) for each target of the issue."""
@@ -299,7 +322,7 @@ def targets(results: EvalResults) -> list[tuple[str, str, bool | None, str]]:
         for prompt, w in resp["wind"].items():
             share = w["sign_agreement"]
             ok = share >= er.WIND_SIGN_TARGET
-            cause = "" if ok else (cause_model or "the wind's effect is smaller than the drift's seed-to-seed noise")
+            cause = "" if ok else (cause_model or _wind_miss(w))
             out.append((f"drift follows the wind's sign at |w| = {w['strongest']:g} N ({prompt!r}): >= 95%",
                         f"{share:.0%} of {w['samples_at_strongest']} samples", ok, cause))
         u = resp["unseen"]

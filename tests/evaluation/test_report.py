@@ -173,6 +173,26 @@ def test_a_quality_miss_names_each_bound_it_misses_and_one_sample_of_r_precision
     assert isinstance(wide, Row)
 
 
+def test_a_wind_miss_names_the_settings_that_miss_and_tells_a_wrong_sign_from_outliers(report):
+    """The cause of a wind miss is read from the drifts: the settings with samples against the wind, and whether
+    most of a setting's seeds are (a wrong-signed response) or a few (outliers beside a right-signed median)."""
+    from simdiff.evaluation.report import targets
+
+    results, _ = report
+    case = copy.deepcopy(results)
+    [(prompt, wind)] = case.response["wind"].items()
+    s = wind["strongest"]
+    wind["x"] = {"winds": [-s, s], "drift": [[-0.3, -0.2, -0.4], [0.2, -1.5, 0.3]]}  # +x: one outlier
+    wind["y"] = {"winds": [-s, s], "drift": [[0.4, 0.6, -0.1], [0.5, 0.4, 0.6]]}  # -y: two of three wrong
+    wind["samples_at_strongest"], wind["sign_agreement"] = 12, 9 / 12
+    (name, measured, ok, cause), = [t for t in targets(case) if t[0].startswith("drift follows")]
+    assert ok is False and measured == "75% of 12 samples"
+    assert f"w_x -{s:g} N" not in cause and f"w_y +{s:g} N" not in cause  # settings with no miss are not named
+    assert f"w_x +{s:g} N: 1 of 3 drift against the wind (down to -1.50 m; outliers: the median is +0.20 m" in cause
+    assert (f"w_y -{s:g} N (against the first frame's facing): 2 of 3 drift against the wind (down to -0.60 m; "
+            "the response has the wrong sign there)") in cause
+
+
 def test_a_backbone_without_floor_artefacts_is_not_divided_by(report):
     """A backbone with no penetration (below the tables' 0.001 mm) gives no ratio: SimDiff meets that bound only
     with none either, and a miss says the adapters added it."""
