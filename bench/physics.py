@@ -67,6 +67,13 @@ def _metrics(motions: list[np.ndarray]) -> dict[str, float]:
     return {k: out[k] for k in ("penetration", "floating", "sliding", "skating_ratio")}
 
 
+def _slip(rollouts: list[np.ndarray], references: list[np.ndarray]) -> dict[str, float]:
+    from simdiff.evaluation.physics_metrics import sliding_against_reference
+
+    return sliding_against_reference([m.astype(np.float64) for m in rollouts],
+                                     [m.astype(np.float64) for m in references])
+
+
 def _tracking(clips: dict[str, np.ndarray], seeds: list[int], modes: list[str], filmstrips: Path | None) -> list[str]:
     lines = ["### Real clips, Earth gravity, no wind, strict physics (no assist force)", "",
              f"Load average before: {os.getloadavg()[0]:.1f} on {os.cpu_count()} cores "
@@ -78,6 +85,7 @@ def _tracking(clips: dict[str, np.ndarray], seeds: list[int], modes: list[str], 
     rollouts: list[np.ndarray] = []
     references: list[np.ndarray] = []
     depths: list[float] = []
+    slips: dict[str, dict[str, float]] = {}
     for name, joints in clips.items():
         for mode in modes:
             try:
@@ -91,6 +99,7 @@ def _tracking(clips: dict[str, np.ndarray], seeds: list[int], modes: list[str], 
                 rollouts += [r.joints for r in runs]
                 depths += [r.contact_depth_mm for r in runs]
                 references.append(joints)
+                slips[name] = _slip([r.joints for r in runs], [joints] * len(runs))
                 if filmstrips is not None:
                     from simdiff.physics.filmstrip import write_filmstrip
 
@@ -111,6 +120,17 @@ def _tracking(clips: dict[str, np.ndarray], seeds: list[int], modes: list[str], 
               "| motion | penetration mm | floating mm | sliding mm/frame | skating ratio |", "|---|---|---|---|---|",
               *(f"| {label} | {m['penetration']:.2f} | {m['floating']:.2f} | {m['sliding']:.3f} | "
                 f"{m['skating_ratio']:.3f} |" for label, m in (("reference", ref_m), ("rollout", sim_m)))]
+    if slips:
+        lines += ["", f"Rollout sliding ({modes[0]} mode, mm/frame, mean over seeds) split by what the reference does over "
+                  "the same transitions (`sliding_against_reference`): *as the reference* is the part of each counted "
+                  "step the reference's same joint also moves (a foot swivel or pivot the recording makes above the "
+                  "5 mm band, tracked onto the floor), *added* the rest.", "",
+                  "| clip | reference | rollout | as the reference | added |", "|---|---|---|---|---|",
+                  *(f"| {name} | {m['reference_sliding']:.3f} | {m['sliding']:.3f} | {m['as_reference']:.3f} | "
+                    f"{m['added']:.3f} |" for name, m in slips.items())]
+        pooled = _slip(rollouts, [r for r in references for _ in seeds])
+        lines.append(f"| all, pooled | {pooled['reference_sliding']:.3f} | {pooled['sliding']:.3f} | "
+                     f"{pooled['as_reference']:.3f} | {pooled['added']:.3f} |")
     if depths:
         lines += ["", f"Soft-contact depth (the deepest a joint sank below the simulator's floor, lifted back onto it "
                   f"in the rollout, `contact_depth_mm`): median {np.median(depths):.1f} mm, max {max(depths):.1f} mm "

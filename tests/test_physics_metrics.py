@@ -215,3 +215,50 @@ def test_foot_plants_tells_feet_that_stand_from_feet_that_glide_while_the_featur
     assert foot_plants([features_to_joints(feats)]) == {"planted": real["planted"]}  # joints only
     with pytest.raises(InvalidMotionError, match="2 feature arrays for 1 clips"):
         foot_plants([features_to_joints(feats)], features=[feats, feats])
+
+
+def test_sliding_against_reference_splits_a_rollouts_slide_into_the_tracked_swivel_and_what_it_adds():
+    """A reference swivels its planted toe 12 mm above its lowest point (outside the 5 mm band, so no sliding of
+    its own); a rollout makes the same swivel on the floor, where it counts, and one that slides 8 mm further per
+    frame: the first is all "as the reference", the second adds exactly its extra."""
+    from simdiff.evaluation.physics_metrics import sliding_against_reference
+
+    frames = 6
+    reference = clip(frames)
+    reference[:, LEFT_TOE, 1] = 0.012
+    reference[0, LEFT_TOE, 1] = 0.0  # its lowest point: the floor, as HumanML3D's convention puts it
+    reference[:, LEFT_TOE, 0] = 0.010 * np.arange(frames)  # 10 mm per frame
+    tracked = reference.copy()
+    tracked[:, LEFT_TOE, 1] = 0.001
+    skids = tracked.copy()
+    skids[:, LEFT_TOE, 0] = 0.018 * np.arange(frames)
+    own = physics_metrics([reference], floor="lowest_joint")["sliding"]
+    assert own == 0.0 and physics_metrics([tracked], floor="lowest_joint")["sliding"] == pytest.approx(10.0)
+
+    split = sliding_against_reference([tracked, skids], [reference, reference])
+    assert split["reference_sliding"] == 0.0
+    assert split["sliding"] == pytest.approx((10.0 + 18.0) / 2)
+    assert split["as_reference"] == pytest.approx(10.0) and split["added"] == pytest.approx(8.0 / 2)
+    assert split["sliding"] == pytest.approx(split["as_reference"] + split["added"])
+
+
+def test_sliding_against_reference_of_a_real_clip_against_itself_adds_nothing():
+    from simdiff.evaluation.physics_metrics import sliding_against_reference
+
+    clips = load_real_clips()
+    split = sliding_against_reference(clips, clips)
+    assert split["sliding"] == pytest.approx(physics_metrics(clips, floor="lowest_joint")["sliding"], rel=1e-12)
+    assert split["sliding"] > 0 and split["added"] == 0.0
+    assert split["as_reference"] == pytest.approx(split["sliding"]) == split["reference_sliding"]
+
+
+def test_sliding_against_reference_refuses_pairs_that_do_not_line_up():
+    from simdiff.evaluation.physics_metrics import sliding_against_reference
+
+    a, b = clip(5), clip(4)
+    with pytest.raises(InvalidMotionError, match="2 rollouts for 1 references"):
+        sliding_against_reference([a, a], [a])
+    with pytest.raises(InvalidMotionError, match=r"pair 0: rollout \(5, 22, 3\) and reference \(4, 22, 3\)"):
+        sliding_against_reference([a], [b])
+    with pytest.raises(InvalidMotionError, match="rollouts floor"):
+        sliding_against_reference([a], [a], floor="sole")

@@ -74,6 +74,40 @@ def physics_metrics(motions: Sequence[np.ndarray] | np.ndarray, lengths: Sequenc
     }
 
 
+def sliding_against_reference(rollouts: Sequence[np.ndarray] | np.ndarray,
+                              references: Sequence[np.ndarray] | np.ndarray, lengths: Sequence[int] | None = None,
+                              floor: str = "lowest_joint") -> dict[str, float]:
+    """The rollouts' ``sliding`` split by what their references do over the same transitions (mm per transition).
+
+    A rollout stands on its floor where its reference, floored on its own lowest joint, often hovers a centimetre
+    higher; the recording's own foot swivels and pivots then fall inside CLoSD's 5 mm band in the rollout only, and
+    count as its sliding. For each transition ``sliding`` counts in a rollout, the same joint's horizontal step in
+    the reference is what tracking copies: ``as_reference`` pools min(rollout step, reference step) and ``added``
+    the rest, so ``sliding == as_reference + added``; ``reference_sliding`` is the references' own ``sliding``.
+    Rollouts and references pair up in order, frame for frame (a projection's joints align with its input);
+    ``floor`` as in ``physics_metrics``, defaulting to the convention a simulated rollout needs.
+    """
+    sims = _floored_clips(rollouts, lengths, floor, "sliding_against_reference rollouts")
+    refs = _floored_clips(references, lengths, floor, "sliding_against_reference references")
+    if len(sims) != len(refs):
+        raise InvalidMotionError(f"sliding_against_reference: {len(sims)} rollouts for {len(refs)} references")
+    total = dict.fromkeys(("sliding", "as_reference", "added", "reference_sliding"), 0.0)
+    transitions = 0
+    for i, (sim, ref) in enumerate(zip(sims, refs)):
+        if sim.shape != ref.shape:
+            raise InvalidMotionError(f"sliding_against_reference pair {i}: rollout {sim.shape} and reference "
+                                     f"{ref.shape} differ in length")
+        lowest, counted = _contacts(sim)
+        mine, theirs = _steps_mm(sim, lowest) * counted, _steps_mm(ref, lowest) * counted
+        total["sliding"] += mine.sum()
+        total["as_reference"] += np.minimum(mine, theirs).sum()
+        total["added"] += np.maximum(mine - theirs, 0.0).sum()
+        ref_lowest, ref_counted = _contacts(ref)
+        total["reference_sliding"] += (_steps_mm(ref, ref_lowest) * ref_counted).sum()
+        transitions += len(lowest)
+    return {k: float(v / transitions) for k, v in total.items()}
+
+
 #: Vertical pelvis acceleration (m/s^2, about 2 g) beyond which a frame counts as a jitter frame: a landing
 #: decelerates the pelvis by far less at 20 fps (the simulated adapter data: 2.4% of frames beyond it).
 JITTER_ACCELERATION = 20.0
@@ -177,11 +211,8 @@ def _frame_terms(joints: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray
     penetration = _penetration(h)
     floating = 1000.0 * np.maximum(0.0, h - CONTACT_TOLERANCE)
 
-    t = np.arange(len(joints) - 1)
-    lowest = y[:-1].argmin(axis=1)  # the lowest joint at t, followed to t+1
-    in_contact = (y[t, lowest] <= CONTACT_TOLERANCE) & (y[t + 1, lowest] <= CONTACT_TOLERANCE)
-    step = joints[t + 1, lowest][:, [0, 2]] - joints[t, lowest][:, [0, 2]]
-    sliding = 1000.0 * np.linalg.norm(step, axis=1) * in_contact
+    lowest, in_contact = _contacts(joints)
+    sliding = _steps_mm(joints, lowest) * in_contact
 
     feet = joints[:, list(SKATING_FEET)]  # (T, 2, 3)
     speed = np.linalg.norm(np.diff(feet[:, :, [0, 2]], axis=0), axis=2) * FPS  # (T-1, 2)
@@ -190,6 +221,21 @@ def _frame_terms(joints: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray
     contact = low[:-1] & low[1:]
     skating = (contact & (speed > SKATING_SPEED) & (speed_avg > SKATING_SPEED)).any(axis=1)
     return penetration, floating, sliding, skating.astype(np.float64)
+
+
+def _contacts(joints: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Per transition t -> t+1 (T-1,): the lowest joint at t (followed to t+1) and whether it is within the
+    contact tolerance of the floor at both frames (the transitions CLoSD's sliding counts)."""
+    y = joints[:, :, 1]
+    t = np.arange(len(joints) - 1)
+    lowest = y[:-1].argmin(axis=1)
+    return lowest, (y[t, lowest] <= CONTACT_TOLERANCE) & (y[t + 1, lowest] <= CONTACT_TOLERANCE)
+
+
+def _steps_mm(joints: np.ndarray, which: np.ndarray) -> np.ndarray:
+    """Horizontal (XZ) step in mm of joint ``which[t]`` from t to t+1, per transition (T-1,)."""
+    t = np.arange(len(joints) - 1)
+    return 1000.0 * np.linalg.norm(joints[t + 1, which][:, [0, 2]] - joints[t, which][:, [0, 2]], axis=1)
 
 
 def _penetration(lowest: np.ndarray) -> np.ndarray:
