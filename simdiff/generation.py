@@ -150,6 +150,30 @@ def _check_physics(gravity: Any, wind: Any) -> tuple[float, tuple[float, float]]
     return float(gravity), (w[0], w[1])
 
 
+def environment_warnings(gravity: float, wind: Sequence[float], *, alpha: float = 1.0,
+                         has_adapters: bool = True) -> list[str]:
+    """Why an accepted gravity and wind may not give what was asked: each one outside the ranges SimDiff's adapters
+    are trained on (the paper's, which are the simulator's documented ranges; the model extrapolates there), or
+    an environment other than Earth's for a sample with no adapter at work (alpha 0, or a backbone-only model).
+    One sentence each; empty when there is nothing to say."""
+    from simdiff.physics.environment import EARTH_GRAVITY, GRAVITY_RANGE, WIND_RANGE
+
+    (g_lo, g_hi), (w_lo, w_hi) = GRAVITY_RANGE[0], WIND_RANGE[0]
+    out = []
+    if not g_lo <= gravity <= g_hi:
+        out.append(f"gravity {gravity:g} m/s^2 is outside the range the adapters are trained on [{g_lo:g}, {g_hi:g}]: "
+                   "the model extrapolates there, so its response to gravity is not measured")
+    for axis, value in zip(("w_x", "w_y"), wind):
+        if not w_lo <= value <= w_hi:
+            out.append(f"wind {axis} {value:g} N is outside the range the adapters are trained on [{w_lo:g}, "
+                       f"{w_hi:g}]: the model extrapolates there, so its response to wind is not measured")
+    if (gravity != EARTH_GRAVITY or tuple(wind) != (0.0, 0.0)) and (not has_adapters or alpha == 0.0):
+        why = "the model has no adapters" if not has_adapters else "alpha 0 is the backbone alone"
+        out = [f"{why}: gravity and wind do not change the motion (gravity {gravity:g}, wind {list(wind)} were "
+               "asked for)"]
+    return out
+
+
 def _check_earth_only(name: str, gravity: float, wind: tuple[float, float]) -> None:
     """A categorical (binary setting) model knows one environment, Earth in still air: asking it for another
     would silently return an Earth motion, so that is refused."""
@@ -229,6 +253,11 @@ def generate(prompt: str, gravity: float = -9.81, wind: Sequence[float] = (0.0, 
     joints = features_to_joints(features)
     meta = {"model": loaded.name, "sampler": sampler, "guidance": float(guidance), "frames": frames,
             "precision": precision, "provisional": loaded.provisional, "sampling_wall_s": round(wall, 3)}
+    warnings = environment_warnings(g, w, alpha=alpha_used, has_adapters=loaded.has_adapters)
+    for text in warnings:
+        log.warning("%r: %s", prompt, text)
+    if warnings:
+        meta["warnings"] = warnings
     return [Motion(joints=joints[i], fps=FPS, features=features[i], text=prompt, gravity=g, wind=w, alpha=alpha_used,
                    seed=seed, meta={**meta, "sample_index": i, "num_samples": num_samples})
             for i in range(num_samples)]

@@ -202,6 +202,8 @@ def deliver(request: Request, motions: Sequence[Any], out_dir: Path, progress: P
         "samples": samples,
         "metrics": metrics,
         "verification": _verification_summary(samples) if request.verify else None,
+        # what the generator said about the request (an environment outside the trained ranges, say), once each
+        "warnings": list(dict.fromkeys(w for m in motions for w in m.meta.get("warnings", ()))),
         "timings": timings,
         "versions": versions(),
     }

@@ -38,7 +38,7 @@ def test_run_generates_exports_and_describes_every_file(models, tmp_path):
         assert o["bytes"] == len(data) and o["sha256"] == hashlib.sha256(data).hexdigest()
     assert result["request"] == req.to_dict() and result["request"]["wind"] == [3.0, 0.0]
     assert result["samples"][0]["frames"] == 30 and result["samples"][0]["meta"]["model"] == NAME
-    assert result["verification"] is None and result["metrics"] is None
+    assert result["verification"] is None and result["metrics"] is None and result["warnings"] == []
     assert set(result["timings"]) == {"generate_s", "verify_s", "export_s", "total_s"}
     assert result["versions"]["numpy"] == np.__version__
     stages = [c[0] for c in calls]
@@ -74,6 +74,16 @@ def test_several_samples_get_numbered_files(models, tmp_path):
     result = pipeline.run(request(formats=["bvh"], num_samples=3, name="take"), tmp_path, models_dir=models)
     assert sorted(o["path"] for o in result["outputs"]) == ["take_0.bvh", "take_1.bvh", "take_2.bvh"]
     assert len({o["sha256"] for o in result["outputs"]}) == 3
+
+
+def test_an_environment_past_the_trained_ranges_is_delivered_with_its_warnings(models, tmp_path):
+    """The request is valid (the simulator accepts g -30 and 12 N), so the job is done, and result.json says once,
+    for all its samples, where the model extrapolated."""
+    result = pipeline.run(request(formats=["npz"], gravity=-30, wind=[12, 0], num_samples=2), tmp_path,
+                          models_dir=models)
+    assert result["status"] == "done" and len(result["outputs"]) == 2
+    assert [w.split(" is outside")[0] for w in result["warnings"]] == ["gravity -30 m/s^2", "wind w_x 12 N"]
+    assert all(s["meta"]["warnings"] == result["warnings"] for s in result["samples"])
 
 
 def test_unknown_model_name_lists_what_exists(models, tmp_path):

@@ -57,6 +57,30 @@ def test_same_seed_same_noise_whatever_the_physics(tiny):
     assert not np.allclose(run(tiny, seed=4, alpha=0.0)[0].features, earth.features)
 
 
+def test_an_environment_the_adapters_were_not_trained_on_is_made_with_a_warning_saying_so(tiny, caplog):
+    """Gravity and wind past the trained ranges (but inside what the simulator accepts) are extrapolated: the motion
+    is made, and its meta and the log say so; gravity and wind asked of alpha 0 change nothing, and that is said
+    instead. Inside the ranges nothing is said."""
+    from simdiff.generation import environment_warnings
+
+    assert "warnings" not in run(tiny, gravity=-20.0, wind=(10.0, -10.0))[0].meta
+    with caplog.at_level("WARNING", logger="simdiff.generation"):
+        [m] = run(tiny, gravity=-30.0, wind=(3.0, 12.5))
+    assert m.meta["warnings"] == [
+        "gravity -30 m/s^2 is outside the range the adapters are trained on [-20, -1]: the model extrapolates "
+        "there, so its response to gravity is not measured",
+        "wind w_y 12.5 N is outside the range the adapters are trained on [-10, 10]: the model extrapolates "
+        "there, so its response to wind is not measured"]
+    assert [r.getMessage() for r in caplog.records] == [f"'a person jumps forward': {w}" for w in m.meta["warnings"]]
+    [still] = run(tiny, gravity=-1.62, alpha=0.0)
+    assert still.meta["warnings"] == ["alpha 0 is the backbone alone: gravity and wind do not change the motion "
+                                      "(gravity -1.62, wind [0.0, 0.0] were asked for)"]
+    assert "warnings" not in run(tiny, alpha=0.0)[0].meta  # Earth in still air: nothing was asked of the adapters
+    assert environment_warnings(-0.5, (0.0, 0.0), has_adapters=False) == [
+        "the model has no adapters: gravity and wind do not change the motion (gravity -0.5, wind [0.0, 0.0] were "
+        "asked for)"]
+
+
 def test_a_binary_setting_model_makes_earth_motion_and_refuses_any_other_environment(tmp_path):
     """The categorical encoder's one class is "tracked under Earth in still air": gravity and wind reach no
     input, so a Moon request must fail loudly instead of coming back as an Earth motion."""
