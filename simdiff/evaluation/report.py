@@ -216,9 +216,11 @@ def _floor_term(col: str, sim: Row, base: Row, bound: float) -> tuple[str, bool]
     return f"{col} x{s / b:.2f}", s <= bound * b
 
 
-def _quality_gap(sim: Row, base: Row, sweep: bool) -> str:
+def _quality_gap(sim: Row, base: Row, sweep: bool, truth: Row | None = None) -> str:
     """Which of the quality bounds SimDiff's row misses, each with its two values; where one sample's weight in
-    R-precision (1 / (N x R)) exceeds the 0.03 bound, the row cannot resolve that bound, and the gap says so."""
+    R-precision (1 / (N x R)) exceeds the 0.03 bound, the row cannot resolve that bound, and the gap says so; so
+    too where a missed FID is no higher than the ground-truth row's (``truth``: a second draw of real motions, the
+    FID of no model error at that sample size) from as many samples or more (FID's bias grows as N falls)."""
     gaps = []
     for col, bound in (("penetration", 1 / 3), ("sliding", 1 / 2)):
         if not _floor_term(col, sim, base, bound)[1]:
@@ -233,7 +235,13 @@ def _quality_gap(sim: Row, base: Row, sweep: bool) -> str:
     if sim.text and base.text:
         fid_s, fid_b = _mean(sim.text["fid"]), _mean(base.text["fid"])
         if fid_s > 1.2 * max(fid_b, 1e-12):
-            gaps.append(f"FID {fid_s:.1f} vs the backbone's {fid_b:.1f}")
+            gap = f"FID {fid_s:.1f} vs the backbone's {fid_b:.1f}"
+            n_sim, n_truth = sim.samples * sim.replications, truth.samples * truth.replications if truth else 0
+            if truth and truth.text and fid_s <= _mean(truth.text["fid"]) and n_truth >= n_sim:
+                gap += (f" ({sim.samples} x {sim.replications} samples), both under the ground truth's own "
+                        f"{_est(truth.text['fid'], 1)} ({truth.samples} x {truth.replications}): at this size FID "
+                        "cannot resolve the bound")
+            gaps.append(gap)
         dr = _mean(sim.text["r_precision_top3"]) - _mean(base.text["r_precision_top3"])
         if dr < -0.03:
             n = max(sim.samples * sim.replications, 1)
@@ -293,7 +301,7 @@ def targets(results: EvalResults) -> list[tuple[str, str, bool | None, str]]:
         cause = ""
         if not ok:
             cause = cause_sim or ("SimDiff's samples equal the backbone's" if _same_outputs(sim, base) else
-                                  _quality_gap(sim, base, sweep=variant is None))
+                                  _quality_gap(sim, base, sweep=variant is None, truth=_find(rows, "ground truth", None)))
         out.append((name, measured, ok, cause))
     resp = results.response
     if "skipped" in resp:

@@ -173,6 +173,34 @@ def test_a_quality_miss_names_each_bound_it_misses_and_one_sample_of_r_precision
     assert isinstance(wide, Row)
 
 
+def test_a_fid_miss_under_the_ground_truths_own_fid_is_said_to_be_unresolved(report):
+    """Two draws of real motions differ by the ground-truth row's FID at that size: a SimDiff FID above 1.2x the
+    backbone's but no higher than that, from no more samples, cannot resolve the bound, and the gap says so."""
+    from simdiff.evaluation.report import targets
+    from simdiff.evaluation.text_motion import Estimate
+
+    results, _ = report
+    case = copy.deepcopy(results)
+    rows = {r.method: i for i, r in enumerate(case.table1)}
+    base, truth = case.table1[rows["backbone"]], case.table1[rows["ground truth"]]
+    fid = lambda mean, conf=0.0, n=1: Estimate(mean, conf, n)
+    case.table1[rows["ground truth"]] = dataclasses.replace(truth, text={**truth.text, "fid": fid(14.0, 9.0, 3)},
+                                                            samples=64, replications=3)
+    case.table1[rows["backbone"]] = dataclasses.replace(base, text={**base.text, "fid": fid(6.0)})
+
+    def gap(sim_fid: float, samples: int) -> str:
+        clean = {**base.physics, "sliding": 0.0, "penetration": 0.0}  # the floor bounds met: only FID can miss
+        case.table1[rows["simdiff"]] = dataclasses.replace(case.table1[rows["simdiff"]], physics=clean,
+                                                           samples=samples, replications=1,
+                                                           text={**base.text, "fid": fid(sim_fid)})
+        return [t for t in targets(case) if t[0].startswith("SimDiff vs backbone")][0][3]
+
+    assert gap(13.0, 32) == ("FID 13.0 vs the backbone's 6.0 (32 x 1 samples), both under the ground truth's own "
+                             "14.0 ± 9.0 (64 x 3): at this size FID cannot resolve the bound")
+    assert gap(15.0, 32) == "FID 15.0 vs the backbone's 6.0"  # above the floor: a measured miss
+    assert gap(13.0, 256) == "FID 13.0 vs the backbone's 6.0"  # more samples than the floor's: not comparable
+
+
 def test_a_wind_miss_names_the_settings_that_miss_and_tells_a_wrong_sign_from_outliers(report):
     """The cause of a wind miss is read from the drifts: the settings with samples against the wind, and whether
     most of a setting's seeds are (a wrong-signed response) or a few (outliers beside a right-signed median)."""
