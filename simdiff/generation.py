@@ -229,6 +229,9 @@ def generate(prompt: str, gravity: float = -9.81, wind: Sequence[float] = (0.0, 
             raise ConfigError(f"alpha: {loaded.name} is a backbone-only model (no adapters); use alpha=None or 0")
         alpha_used = 0.0
     chain = make_sampler(sampler, ckpt.config.schedule)
+    warnings = environment_warnings(g, w, alpha=alpha_used, has_adapters=loaded.has_adapters)
+    for text in warnings:  # said before sampling, which can take minutes
+        log.warning("%r: %s", prompt, text)
 
     from simdiff.model.simdiff_model import CFGDenoiser
 
@@ -253,9 +256,6 @@ def generate(prompt: str, gravity: float = -9.81, wind: Sequence[float] = (0.0, 
     joints = features_to_joints(features)
     meta = {"model": loaded.name, "sampler": sampler, "guidance": float(guidance), "frames": frames,
             "precision": precision, "provisional": loaded.provisional, "sampling_wall_s": round(wall, 3)}
-    warnings = environment_warnings(g, w, alpha=alpha_used, has_adapters=loaded.has_adapters)
-    for text in warnings:
-        log.warning("%r: %s", prompt, text)
     if warnings:
         meta["warnings"] = warnings
     return [Motion(joints=joints[i], fps=FPS, features=features[i], text=prompt, gravity=g, wind=w, alpha=alpha_used,
