@@ -14,8 +14,11 @@ all and per axis and sign (+x, -x, +z, -z of the clip's frame); the unseen combi
 from __future__ import annotations
 
 import argparse
+import copy
+import dataclasses
 import json
 import sys
+import threading
 import time
 
 import numpy as np
@@ -76,6 +79,22 @@ def table(names: list[str], summaries: list[dict]) -> list[str]:
     return lines
 
 
+def at_alpha(model: str, alpha: float):
+    """The model loaded with ``alpha`` as its default adapter scale, the scale the response samples at; a copy,
+    so the cached model other callers get keeps its own."""
+    from simdiff.errors import ConfigError
+    from simdiff.generation import load_model
+    from simdiff.model.config import check_alpha
+
+    loaded = load_model(model)
+    if not loaded.has_adapters:
+        raise ConfigError(f"--alpha: {model} has no adapters to scale")
+    checkpoint = copy.deepcopy(loaded.checkpoint)
+    adapters = checkpoint.model.adapters
+    adapters.config = dataclasses.replace(adapters.config, default_alpha=check_alpha(alpha))
+    return dataclasses.replace(loaded, checkpoint=checkpoint, _text_encoder=None, _lock=threading.Lock())
+
+
 def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0],
                                 epilog="example: python examples/recipes/compare_response.py simdiff-small "
@@ -87,6 +106,8 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--quick", action="store_true", help="simdiff-eval --quick's response sizes")
     p.add_argument("--seeds", type=int, help="samples per setting (default: the chosen sizes', 6 or 3)")
     p.add_argument("--workers", type=int, default=2, help="processes to sample in (each one torch thread)")
+    p.add_argument("--alpha", type=float,
+                   help="adapter scale for every model (default: each checkpoint's own default alpha)")
     p.add_argument("--out", help="JSON file: every model's full response section and its summary")
     args = p.parse_args(argv)
     import torch
@@ -98,20 +119,22 @@ def main(argv: list[str] | None = None) -> int:
     except SimDiffError as exc:
         p.error(str(exc))
     responses, summaries = [], []
-    for name in args.models:
+    names = args.models if args.alpha is None else [f"{n} at alpha {args.alpha:g}" for n in args.models]
+    for name, model in zip(names, args.models):
         start = time.perf_counter()
         try:
-            response = measure_response(name, args.data, config, workers=args.workers)
+            loaded = model if args.alpha is None else at_alpha(model, args.alpha)
+            response = measure_response(loaded, args.data, config, workers=args.workers)
         except SimDiffError as exc:
             print(f"compare_response: {name}: {exc}", file=sys.stderr)
             return 2
         responses.append(response)
         summaries.append(summarise(response))
         print(f"{name}: {time.perf_counter() - start:.0f} s", file=sys.stderr, flush=True)
-    print("\n".join(table(args.models, summaries)))
+    print("\n".join(table(names, summaries)))
     if args.out:
         with open(args.out, "w") as fh:
-            json.dump({"config": {"response_seeds": config.response_seeds, "quick": args.quick},
+            json.dump({"config": {"response_seeds": config.response_seeds, "quick": args.quick, "alpha": args.alpha},
                        "models": [{"model": n, "summary": s, "response": r}
                                   for n, s, r in zip(args.models, summaries, responses)]}, fh, indent=1)
     return 0

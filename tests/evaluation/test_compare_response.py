@@ -28,7 +28,7 @@ def compared(script, tmp_path_factory, tiny_library, tiny_model, tiny_categorica
 
 def test_the_summary_reads_the_response_it_was_given(compared):
     rc, data = compared
-    assert rc == 0 and data["config"] == {"response_seeds": 1, "quick": True}
+    assert rc == 0 and data["config"] == {"response_seeds": 1, "quick": True, "alpha": None}
     first = data["models"][0]
     response, summary = first["response"], first["summary"]
     [(prompt, wind)] = response["wind"].items()
@@ -61,3 +61,24 @@ def test_a_missing_model_is_one_line_and_rc_2(script, tmp_path, capsys, tiny_lib
     assert script.main([str(tmp_path / "nope.pt"), "--quick", "--seeds", "1", "--data", str(tiny_library)]) == 2
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and "nope.pt" in err[0]
+
+
+def test_alpha_overrides_the_scale_the_response_samples_at_without_touching_the_cached_model(script, tmp_path,
+                                                                                             tiny_library, tiny_model,
+                                                                                             capsys):
+    """At --alpha 0 the adapters are off: the same seed with and without wind gives the same motion, so every
+    drift is exactly zero; the model other callers load keeps its own default alpha."""
+    from simdiff.generation import load_model
+
+    path = str(tiny_model.checkpoint.path)
+    own = load_model(path).default_alpha
+    assert own != 0.0
+    out = tmp_path / "response.json"
+    rc = script.main([path, "--quick", "--seeds", "1", "--workers", "1", "--alpha", "0",
+                      "--data", str(tiny_library), "--out", str(out)])
+    data = json.loads(out.read_text())
+    assert rc == 0 and data["config"]["alpha"] == 0.0 and data["models"][0]["response"]["alpha"] == 0.0
+    [wind] = data["models"][0]["response"]["wind"].values()
+    assert np.all(np.asarray(wind["x"]["drift"]) == 0.0) and np.all(np.asarray(wind["y"]["drift"]) == 0.0)
+    assert f"| {path} at alpha 0 |" in capsys.readouterr().out
+    assert load_model(path).default_alpha == own
