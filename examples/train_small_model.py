@@ -26,9 +26,9 @@ from pathlib import Path
 import numpy as np
 
 from simdiff.data import folder
-from simdiff.motion import joints_to_features
+from simdiff.data.mirror import MIRROR_PREFIX, mirror_text
+from simdiff.motion import joints_to_features, mirror_features, mirror_joints
 from simdiff.normalization import compute_stats
-from simdiff.skeleton import JOINT_NAMES
 
 #: Hand-written captions for the real clips shipped beside the project (shared/mocap/joints22).
 SHARED_CLIP_CAPTIONS = {
@@ -48,22 +48,6 @@ SHARED_CLIP_CAPTIONS = {
                            "a person turns around and kicks"],
 }
 
-_SWAP = {"left": "right", "right": "left"}
-
-
-def mirror_joints(joints: np.ndarray) -> np.ndarray:
-    """Reflect across the YZ plane (x -> -x) and swap left/right joints, as HumanML3D's "M" clips do."""
-    names = list(JOINT_NAMES)
-    order = [names.index(n.replace("left", "#").replace("right", "left").replace("#", "right")) for n in names]
-    out = joints[:, order].copy()
-    out[..., 0] *= -1
-    return out
-
-
-def mirror_caption(text: str) -> str:
-    return " ".join(_SWAP.get(w, w) for w in text.split())
-
-
 def build_dataset(joints_dir: Path, captions: dict[str, list[str]], out: Path, stats_dir: Path | None) -> Path:
     """Write a HumanML3D-format folder (features, captions, train split, Mean/Std) and return it."""
     ids, feats = [], []
@@ -72,9 +56,13 @@ def build_dataset(joints_dir: Path, captions: dict[str, list[str]], out: Path, s
         if not matches:
             raise SystemExit(f"--joints-dir: no {stem}*.npy in {joints_dir}")
         joints = np.load(matches[0]).astype(np.float32)
-        for suffix, clip, lines in (("", joints, texts), ("M", mirror_joints(joints), [mirror_caption(t) for t in texts])):
-            clip_id = f"{suffix}{stem}"
-            f = joints_to_features(clip)
+        features = joints_to_features(joints)
+        # The mirror image is mirrored in the features too, channel by channel (exact), rather than re-encoded
+        # from mirrored joints: re-encoding retargets onto a template whose left and right bones differ slightly,
+        # which turns the heading and moves the root sideways (docs/library.md, `simdiff-dataset mirror`).
+        for clip_id, clip, f, lines in ((stem, joints, features, texts),
+                                        (MIRROR_PREFIX + stem, mirror_joints(joints), mirror_features(features),
+                                         [mirror_text(t) for t in texts])):
             folder.write_npy(out / folder.JOINTS_DIR / f"{clip_id}.npy", clip)
             folder.write_npy(out / folder.FEATURES_DIR / f"{clip_id}.npy", f)
             folder.write_captions(out / folder.TEXTS_DIR / f"{clip_id}.txt",
