@@ -12,7 +12,8 @@ Options: ``--seeds 0,1,2``, ``--modes quality,fast``, ``--clips a,b`` (names wit
 ``--library N`` (also the first N built-in library clips), ``--skip-env`` (part 1 only), ``--env-only``,
 ``--env-mode quality|fast``, ``--skip-wind`` (the gravity sweep only), ``--retime-flights`` (the gravity sweep
 also with retimed flights, side by side), ``--filmstrips DIR`` (a PNG per clip,
-default bench/figures/physics/, linked from the section), ``--no-filmstrips``.
+default bench/figures/physics/, linked from the section), ``--no-filmstrips``, ``--rollout-chunks 6,1`` (also
+time the first mode's projections, first seed, at these mujoco.rollout chunk sizes, alternating, side by side).
 """
 from __future__ import annotations
 
@@ -138,6 +139,34 @@ def _tracking(clips: dict[str, np.ndarray], seeds: list[int], modes: list[str], 
     return lines
 
 
+def _chunking(clips: dict[str, np.ndarray], seed: int, mode: str, chunks: list[int], rounds: int = 2) -> list[str]:
+    """Wall time of the same projections at each ``controller.ROLLOUT_CHUNK``, rounds in alternating order (the
+    machine's drift spreads over all sizes); the rollouts must come out identical."""
+    from simdiff.physics import controller
+
+    default, wall = controller.ROLLOUT_CHUNK, {c: 0.0 for c in chunks}
+    first: dict[str, np.ndarray] = {}
+    try:
+        for r in range(rounds):
+            for chunk in chunks if r % 2 == 0 else chunks[::-1]:
+                controller.ROLLOUT_CHUNK = chunk
+                for name, joints in clips.items():
+                    result = project(joints, Environment(), mode=mode, seed=seed)
+                    wall[chunk] += result.wall_s
+                    if not np.array_equal(first.setdefault(name, result.joints), result.joints):
+                        raise SystemExit(f"rollout chunk {chunk} changed the rollout of {name}")
+    finally:
+        controller.ROLLOUT_CHUNK = default
+    sim = rounds * sum((len(j) - 1) / 20 for j in clips.values())
+    lines = [f"### Planner rollout chunking ({mode} mode, seed {seed}, {rounds} rounds in alternating order)", "",
+             "The same projections of every clip at each `controller.ROLLOUT_CHUNK` (sampled rollouts per "
+             "mujoco.rollout task); identical rollouts checked.", "",
+             "| rollouts per task | wall s | RT factor | wall ratio to the first |", "|---|---|---|---|"]
+    lines += [f"| {c}{' (default)' if c == default else ''} | {wall[c]:.1f} | {sim / wall[c]:.2f}x | "
+              f"{wall[c] / wall[chunks[0]]:.2f} |" for c in chunks]
+    return lines
+
+
 def _apex(result, joints: np.ndarray) -> float:
     return float(result.joints[:, 0, 1].max() - result.joints[0, 0, 1])
 
@@ -214,6 +243,7 @@ def run(argv: list[str]) -> str:
                    help="gravity sweep: also with project(..., retime_flights=True), side by side")
     p.add_argument("--filmstrips", type=Path, default=FIGURES, help=f"PNG folder (default {FIGURES.name}/)")
     p.add_argument("--no-filmstrips", action="store_true")
+    p.add_argument("--rollout-chunks", default="", help="e.g. 6,1: time the planner's rollouts at these chunk sizes")
     args = p.parse_args(argv)
     seeds = [int(s) for s in args.seeds.split(",")]
     clips = {**_clips([c for c in args.clips.split(",") if c] or None), **_library(args.library)}
@@ -226,6 +256,9 @@ def run(argv: list[str]) -> str:
             first = args.modes.split(",")[0]
             links = [f"[{n}]({_relative(strips / f'{n}_{first}.png')})" for n in clips]
             lines += ["", "Filmstrips (reference grey, simulation blue, first seed): " + ", ".join(links)]
+    if args.rollout_chunks:
+        lines += [""] + _chunking(clips, seeds[0], args.modes.split(",")[0],
+                                  [int(c) for c in args.rollout_chunks.split(",")])
     if not args.skip_env:
         lines += [""] + _environment(clips, seeds, args.env_mode, wind=not args.skip_wind,
                                    retime=args.retime_flights)

@@ -135,6 +135,10 @@ _FOOTVEL = slice(72, 84)
 FEEDFORWARD_CAP = 0.5  # share of each torque limit the feed-forward may use (the planner keeps the rest)
 TORQUE_FEEDFORWARDS = ("inverse", "gravity", "none")
 ACCEL_SMOOTHING = 1.0  # frames: Gaussian sigma on the finite-difference accelerations (mocap jitter)
+# Sampled rollouts per mujoco.rollout task. One each lets the pool's threads balance rollouts of uneven cost (those
+# with more contacts); 6 (4 tasks on 2 threads) took 1.2x the wall for the same rollouts (python -m bench physics
+# --rollout-chunks 6,1). The results do not depend on it.
+ROLLOUT_CHUNK = 1
 MOMENT_ARM = 0.1  # m: contact moments cost like forces at this lever arm (keeps the centre of pressure near the sole)
 
 
@@ -501,7 +505,7 @@ class Tracker:
             self.pool.rollout([self.plan_model] * k, self.datas, np.broadcast_to(state, (k, self.nstate)).copy(),
                               np.ascontiguousarray(ctrl), control_spec=self.spec, skip_checks=True,
                               nstep=len(self.plan_at), state=self.state_buf, sensordata=self.sens_buf,
-                              initial_warmstart=None, chunk_size=max(1, k // (2 * max(1, cfg.threads))))
+                              initial_warmstart=None, chunk_size=ROLLOUT_CHUNK)
             costs = self._costs(self.sens_buf, n0, offsets)
             # MuJoCo resets a diverged rollout (time jumps back) and NaN poisons the state: both disqualify.
             t_end = self.state_buf[:, -1, 0]

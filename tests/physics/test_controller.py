@@ -167,3 +167,16 @@ def test_engine_warnings_go_to_the_log_not_to_stderr_or_a_file(tmp_path, monkeyp
     assert "unstable" not in capfd.readouterr().err
     assert not (tmp_path / "MUJOCO_LOG.TXT").exists()
     assert mujoco.get_mju_user_warning() is before
+
+
+def test_rollout_chunking_changes_the_wall_time_not_the_rollout(mocap_joints_dir):
+    """bench physics --rollout-chunks: the same projections at two chunk sizes, identical rollouts (checked inside),
+    one table row per size, and the controller's default put back."""
+    from bench.physics import _chunking
+    from simdiff.physics import controller
+
+    clip = np.load(mocap_joints_dir / "deepmimic_jump_joints22.npy")[:16]
+    lines = _chunking({"jump": clip}, seed=0, mode="fast", chunks=[4, 1])
+    rows = [line for line in lines if line.startswith("| 4 ") or line.startswith("| 1 ")]
+    assert len(rows) == 2 and "(default)" in rows[1] and rows[0].endswith("| 1.00 |")
+    assert controller.ROLLOUT_CHUNK == 1
