@@ -25,6 +25,7 @@ from pathlib import Path
 import numpy as np
 
 from simdiff.errors import SimDiffError
+from simdiff.evaluation.environment_response import GRAVITIES
 from simdiff.physics import Environment, project
 from simdiff.physics.environment import EARTH_GRAVITY
 from simdiff.physics.wind import canonical_axes
@@ -39,7 +40,6 @@ def _relative(path: Path) -> str:
         return str(path.resolve().relative_to(Path(__file__).resolve().parent))
     except ValueError:
         return str(path)
-GRAVITIES = (-1.62, -3.71, -9.81, -15.0, -20.0)
 WINDS = ((-10.0, 0.0), (-5.0, 0.0), (5.0, 0.0), (10.0, 0.0), (0.0, -10.0), (0.0, 10.0))
 
 

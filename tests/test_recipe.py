@@ -48,6 +48,20 @@ def test_choose_alpha_keeps_only_the_scales_that_meet_the_response_targets():
     assert alpha == 0.2 and "among all scales" in lines[-1]
 
 
+def test_a_scale_whose_moon_flight_is_not_longer_than_earths_misses_the_response_targets():
+    """The target's second half, "flight lasts longer in low gravity": probe flights are listed per gravity of
+    environment_response.GRAVITIES (Moon first, Earth third); rho alone only orders the apexes."""
+    bundle = _bundle_module()
+    longer, same = [0.9, 0.8, 0.5, 0.4, 0.3], [0.5, 0.5, 0.5, 0.4, 0.3]
+    good = {"rho_mean": -1.0, "wind_sign": 1.0, "flight": {"in place": longer, "forward": longer}}
+    flat = {"rho_mean": -1.0, "wind_sign": 1.0, "flight": {"in place": longer, "forward": same}}
+    assert bundle.meets_response(good) and bundle.flight_shortfall(good) == 0.0
+    assert not bundle.meets_response(flat) and bundle.flight_shortfall(flat) == 0.5
+    rows = [row(0.0, 1.0, 0.80, 1.0, 1.0), row(0.3, 1.0, 0.80, 0.3, 0.3), row(0.7, 1.1, 0.79, 0.5, 0.5)]
+    alpha, _ = bundle.choose_alpha({"table2": rows}, {"alphas": {"0.3": flat, "0.7": good}})
+    assert alpha == 0.7  # 0.3 has the better physics, but one jump prompt's Moon flight is no longer than Earth's
+
+
 def test_choose_alpha_never_takes_a_scale_that_breaks_skeletons_and_refuses_a_model_where_all_do():
     """A scale whose probed jump samples the simulator's input check refuses more than 5% of the time is not a
     candidate however good its response (v5 of 2026-12-18: 16-24% at every scale); if every probed scale is

@@ -11,8 +11,9 @@ Alpha rule (on the validation split, Table 2 of ``simdiff-eval --split val``, an
 ``probe_alpha.py`` in ``alpha_val/response.json`` when present): a probed scale whose jump samples the simulator's
 input check refuses more often than ``MAX_REFUSED`` (broken skeletons) is never chosen, and when every probed scale
 is refused that often the model is not bundled at all; of the rest, only the scales that meet the response targets
-(apex-vs-gravity rho <= -0.9 on average over the series, drift with the wind's sign >= 95%) are candidates, or if
-none does, the ones nearest to them (rho's excess plus the wind share's shortfall); among the candidates whose FID
+(apex-vs-gravity rho <= -0.9 on average over the series, drift with the wind's sign >= 95%, and every jump prompt's
+flight longer in the weakest gravity than on Earth) are candidates, or if none does, the ones nearest to them (rho's
+excess plus the wind share's shortfall plus the share of jump prompts whose flight is not longer); among the candidates whose FID
 is at most 1.2x the backbone's and whose R-precision top-3 is at most 0.03 below it (the issue's quality bounds),
 the one with the lowest penetration/backbone + sliding/backbone; if none keeps quality, the candidate with the
 lowest FID. The probe's jitter share is shown beside them, not weighed.
@@ -37,7 +38,8 @@ from pathlib import Path
 
 import numpy as np
 
-from simdiff.evaluation.environment_response import RHO_TARGET, WIND_SIGN_TARGET
+from simdiff.evaluation.environment_response import GRAVITIES, RHO_TARGET, WIND_SIGN_TARGET
+from simdiff.physics.environment import EARTH_GRAVITY
 
 
 #: Share of a probe's jump samples that the simulator's input check may refuse (bones changing length, a
@@ -50,13 +52,24 @@ def refused_share(probe: dict) -> float:
     return probe.get("refused", 0) / max(probe.get("samples", 1), 1)
 
 
+def flight_shortfall(probe: dict) -> float:
+    """Share of one alpha's probed jump prompts whose flight in the weakest gravity is not longer than on Earth:
+    the target's "flight lasts longer in low gravity", which rho (the apex's order) does not cover. Flights are
+    listed per gravity of ``GRAVITIES`` (probe_alpha.py); a probe without them counts nothing."""
+    flights = probe.get("flight", {})
+    if not flights:
+        return 0.0
+    low, earth = GRAVITIES.index(max(GRAVITIES)), GRAVITIES.index(EARTH_GRAVITY)
+    return sum(f[low] <= f[earth] for f in flights.values()) / len(flights)
+
+
 def response_shortfall(probe: dict) -> float:
     """How far one alpha of probe_alpha.py's output is from the environment-response targets: rho above its
-    target plus the wind-sign share below its own (0 when both are met; a scale with no response at all, NaN rho,
-    counts rho as 1 short)."""
+    target plus the wind-sign share below its own plus :func:`flight_shortfall` (0 when all are met; a scale with
+    no response at all, NaN rho, counts rho as 1 short)."""
     rho = probe.get("rho_mean", float("nan"))
     rho_short = 1.0 if rho != rho else max(0.0, rho - RHO_TARGET)
-    return rho_short + max(0.0, WIND_SIGN_TARGET - probe.get("wind_sign", 0.0))
+    return rho_short + max(0.0, WIND_SIGN_TARGET - probe.get("wind_sign", 0.0)) + flight_shortfall(probe)
 
 
 def meets_response(probe: dict) -> bool:
@@ -121,7 +134,8 @@ def choose_alpha(results: dict, response: dict | None = None) -> tuple[float, li
         among = "the scales meeting the response targets"
     else:
         among = (f"the scales nearest to the response targets (none meets them; shortfall {nearest:.2f}: rho above "
-                 f"{RHO_TARGET:g} plus wind sign below {WIND_SIGN_TARGET:.0%})")
+                 f"{RHO_TARGET:g} plus wind sign below {WIND_SIGN_TARGET:.0%} plus the share of jump prompts whose "
+                 "flight is not longer in low gravity)")
     rule = "lowest physics score among those keeping quality" if ok else "none keeps quality: lowest FID"
     excluded = (f" Not candidates, for breaking skeletons (more than {MAX_REFUSED:.0%} of jump samples refused): "
                 f"{', '.join(f'{a:g}' for a in broken)}." if broken else "")

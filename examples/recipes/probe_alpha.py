@@ -24,11 +24,10 @@ import numpy as np
 from simdiff.errors import SimDiffError
 from simdiff.evaluation import physics_metrics
 from simdiff.evaluation.physics_metrics import smoothness
-from simdiff.evaluation.environment_response import flight_time, pelvis_apex, spearman_rho, wind_drift
+from simdiff.evaluation.environment_response import GRAVITIES, flight_time, pelvis_apex, spearman_rho, wind_drift
 from simdiff.generation import generate, load_model
 from simdiff.physics.projection import check_motion
 
-GRAVITIES = (-1.62, -3.71, -9.81, -15.0, -20.0)
 WINDS = ((10.0, 0.0), (-10.0, 0.0), (0.0, 10.0), (0.0, -10.0))
 JUMPS = ("a person jumps in place twice.", "a person jumps forward.")
 WALK = "a person walks forward."  # the wind probe's walk (the full report's wind prompts are a jump and this)

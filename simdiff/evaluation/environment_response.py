@@ -31,6 +31,8 @@ FLIGHT_CLEARANCE = 0.12
 RHO_TARGET = -0.9
 #: ... and the wind's added drift has the wind's sign in at least this share of same-seed pairs at |w| = 10 N.
 WIND_SIGN_TARGET = 0.95
+#: The gravities the apex target is measured over: Moon, Mars, Earth, and two stronger ones (m/s^2).
+GRAVITIES: tuple[float, ...] = (-1.62, -3.71, -9.81, -15.0, -20.0)
 
 
 def _joints(joints: np.ndarray) -> np.ndarray:

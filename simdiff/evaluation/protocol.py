@@ -51,8 +51,6 @@ log = logging.getLogger(__name__)
 EARTH = EARTH_GRAVITY
 #: Table 2's adapter scales (the paper's ablation).
 SWEEP_ALPHAS: tuple[float, ...] = (0.01, 0.05, 0.1, 0.2, 0.3, 0.4, 0.5, 0.6, 0.7, 0.8, 0.9, 1.0)
-#: Gravities of the apex plot: Moon, Mars, Earth, and two stronger ones (m/s^2).
-GRAVITIES: tuple[float, ...] = (-1.62, -3.71, -9.81, -15.0, -20.0)
 #: Wind magnitudes of the drift plot, applied along x and along y in turn (N).
 WINDS: tuple[float, ...] = (-10.0, -5.0, 5.0, 10.0)
 #: The unseen combination: Moon gravity with a 10 N diagonal wind.
@@ -76,7 +74,7 @@ class EvalConfig:
     projection_mode: str = "fast"  # physics controller mode for PhysDiff and the tracked rate
     alphas: tuple[float, ...] = SWEEP_ALPHAS
     sweep_samples: int = 32
-    gravities: tuple[float, ...] = GRAVITIES
+    gravities: tuple[float, ...] = er.GRAVITIES
     winds: tuple[float, ...] = WINDS
     response_seeds: int = 6
     jump_prompts: tuple[str, ...] = JUMP_PROMPTS
