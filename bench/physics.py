@@ -139,6 +139,17 @@ def _tracking(clips: dict[str, np.ndarray], seeds: list[int], modes: list[str], 
     return lines
 
 
+def _chunk_sizes(text: str) -> list[int]:
+    """``--rollout-chunks``: two or more positive integers, comma-separated."""
+    try:
+        sizes = [int(c) for c in text.split(",")]
+    except ValueError:
+        sizes = []
+    if len(sizes) < 2 or min(sizes) < 1:
+        raise argparse.ArgumentTypeError(f"expected two or more positive integers separated by commas, got {text!r}")
+    return sizes
+
+
 def _chunking(clips: dict[str, np.ndarray], seed: int, mode: str, chunks: list[int], rounds: int = 2) -> list[str]:
     """Wall time of the same projections at each ``controller.ROLLOUT_CHUNK``, rounds in alternating order (the
     machine's drift spreads over all sizes); the rollouts must come out identical."""
@@ -243,7 +254,8 @@ def run(argv: list[str]) -> str:
                    help="gravity sweep: also with project(..., retime_flights=True), side by side")
     p.add_argument("--filmstrips", type=Path, default=FIGURES, help=f"PNG folder (default {FIGURES.name}/)")
     p.add_argument("--no-filmstrips", action="store_true")
-    p.add_argument("--rollout-chunks", default="", help="e.g. 6,1: time the planner's rollouts at these chunk sizes")
+    p.add_argument("--rollout-chunks", type=_chunk_sizes, default=[],
+                   help="e.g. 6,1: time the planner's rollouts at these chunk sizes")
     args = p.parse_args(argv)
     seeds = [int(s) for s in args.seeds.split(",")]
     clips = {**_clips([c for c in args.clips.split(",") if c] or None), **_library(args.library)}
@@ -257,8 +269,7 @@ def run(argv: list[str]) -> str:
             links = [f"[{n}]({_relative(strips / f'{n}_{first}.png')})" for n in clips]
             lines += ["", "Filmstrips (reference grey, simulation blue, first seed): " + ", ".join(links)]
     if args.rollout_chunks:
-        lines += [""] + _chunking(clips, seeds[0], args.modes.split(",")[0],
-                                  [int(c) for c in args.rollout_chunks.split(",")])
+        lines += [""] + _chunking(clips, seeds[0], args.modes.split(",")[0], args.rollout_chunks)
     if not args.skip_env:
         lines += [""] + _environment(clips, seeds, args.env_mode, wind=not args.skip_wind,
                                    retime=args.retime_flights)

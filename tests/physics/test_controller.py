@@ -180,3 +180,12 @@ def test_rollout_chunking_changes_the_wall_time_not_the_rollout(mocap_joints_dir
     rows = [line for line in lines if line.startswith("| 4 ") or line.startswith("| 1 ")]
     assert len(rows) == 2 and "(default)" in rows[1] and rows[0].endswith("| 1.00 |")
     assert controller.ROLLOUT_CHUNK == 1
+
+
+@pytest.mark.parametrize("bad", ["6,x", "6", "6,0", ""])
+def test_rollout_chunk_sizes_are_checked_before_anything_runs(bad, capsys):
+    from bench.physics import run
+
+    with pytest.raises(SystemExit):
+        run(["--rollout-chunks", bad, "--skip-env"])
+    assert "--rollout-chunks: expected two or more positive integers" in capsys.readouterr().err
