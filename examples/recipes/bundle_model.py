@@ -13,10 +13,10 @@ input check refuses more often than ``MAX_REFUSED`` (broken skeletons) is never 
 is refused that often the model is not bundled at all; of the rest, only the scales that meet the response targets
 (apex-vs-gravity rho <= -0.9 on average over the series, drift with the wind's sign >= 95%, and every jump prompt's
 flight longer in the weakest gravity than on Earth) are candidates, or if none does, the ones nearest to them (rho's
-excess plus the wind share's shortfall plus the share of jump prompts whose flight is not longer); among the candidates whose FID
-is at most 1.2x the backbone's and whose R-precision top-3 is at most 0.03 below it (the issue's quality bounds),
-the one with the lowest penetration/backbone + sliding/backbone; if none keeps quality, the candidate with the
-lowest FID. The probe's jitter share is shown beside them, not weighed.
+excess plus the wind share's shortfall plus the share of jump prompts whose flight is not longer); among the
+candidates whose FID is at most 1.2x the backbone's and whose R-precision top-3 is at most 0.03 below it (the
+issue's quality bounds), the one with the lowest penetration/backbone + sliding/backbone; if none keeps quality,
+the candidate with the lowest FID. The probe's jitter share is shown beside them, not weighed.
 
 An adapter retrain of the bundled model on its frozen backbone (a new recipe for the adapters only) is bundled with
 
