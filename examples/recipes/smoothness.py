@@ -13,7 +13,9 @@ For each model: the prompts below (or ``--prompts``) under Earth, g -3.71, g -1.
 seeds each (DDIM-50, the checkpoint's default alpha; ``--backbone`` adds the first model at alpha 0), then
 :func:`simdiff.evaluation.physics_metrics.smoothness` (mean joint acceleration, share of frames whose pelvis
 accelerates vertically by more than 20 m/s^2) and the CLoSD metrics, per condition and pooled. The first line is
-the built-in library's test clips (the motions the backbone learned), for scale.
+the built-in library's test clips (the motions the backbone learned), for scale. ``--data`` adds a simulator-augmented
+dataset (the motions the adapters learned) split by the rollout's gravity and by jump or other family, so a
+model's jitter can be told apart from its training data's.
 """
 from __future__ import annotations
 
@@ -67,6 +69,38 @@ def library_reference(root: Path, count: int = 60) -> dict[str, float] | None:
     return measure([features_to_joints(f) for f in feats], feats) if feats else None
 
 
+#: Gravity bands of ``--data``'s rows: (label, lowest g, highest g), g_z in m/s^2.
+GRAVITY_BANDS = (("g >= -5 (Moon-like)", -5.0, 0.0), ("-12 <= g < -5 (Earth-like)", -12.0, -5.0),
+                 ("g < -12 (strong)", -1e9, -12.0))
+
+
+def dataset_reference(root: Path, library: Path) -> dict[str, dict[str, float]]:
+    """An augmented dataset's train clips (``phi/<id>.json`` beside ``new_joint_vecs/``), each band of
+    :data:`GRAVITY_BANDS` over its jump families (those of :mod:`simdiff.data.library.jumping`, found through each
+    rollout's ``source_id`` in the library's ``meta/``) and over the rest; the row name gives the clip count."""
+    from simdiff.data.library import FAMILIES
+    from simdiff.motion import features_to_joints
+
+    jumps = {name for name, fn in FAMILIES.items() if fn.__module__.endswith(".jumping")}
+    ids = (root / "train.txt").read_text().split() if (root / "train.txt").is_file() else []
+    if not ids:
+        raise SimDiffError(f"--data: {root} has no train.txt listing its clips")
+    groups: dict[str, list[np.ndarray]] = {}
+    for i in ids:
+        phi_file = root / "phi" / f"{i}.json"
+        if not phi_file.is_file():
+            raise SimDiffError(f"--data: {phi_file} is missing (not a simulator-augmented dataset?)")
+        phi = json.loads(phi_file.read_text())
+        meta = library / "meta" / f"{phi['source_id']}.json"
+        if not meta.is_file():
+            raise SimDiffError(f"--data: the source clip's {meta} is missing (pass the library the data came from)")
+        kind = "jumps" if json.loads(meta.read_text())["family"] in jumps else "other"
+        band = next(label for label, lo, hi in GRAVITY_BANDS if lo <= phi["gravity"] < hi)
+        groups.setdefault(f"{kind}, {band}", []).append(np.load(root / "new_joint_vecs" / f"{i}.npy"))
+    return {f"{name} ({len(feats)} clips)": measure([features_to_joints(f) for f in feats], feats)
+            for name, feats in sorted(groups.items())}
+
+
 def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     p.add_argument("models", nargs="+", help="bundled model names or checkpoint paths")
@@ -75,6 +109,7 @@ def main(argv: list[str] | None = None) -> int:
                    help="prompts to sample (default: five jumps, walks, hops and waves)")
     p.add_argument("--backbone", action="store_true", help="also the first model at alpha 0 (its backbone alone)")
     p.add_argument("--library", type=Path, default=Path("datasets/library"), help="library folder for the GT row")
+    p.add_argument("--data", type=Path, help="also a simulator-augmented dataset's clips, by gravity band")
     p.add_argument("--out", type=Path, help="write every figure as JSON here")
     args = p.parse_args(argv)
     if args.seeds < 1:
@@ -85,6 +120,8 @@ def main(argv: list[str] | None = None) -> int:
     if reference is not None:
         results["library test clips"] = {"all": reference}
     try:
+        if args.data is not None:
+            results[f"{args.data} (train)"] = dataset_reference(args.data, args.library)
         for model, alpha in runs:
             label = model if alpha is None else f"{model} (alpha 0)"
             results[label] = sample_model(model, args.seeds, alpha, tuple(args.prompts))
