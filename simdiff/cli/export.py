@@ -19,6 +19,7 @@ from pathlib import Path
 from typing import Any, Sequence
 
 from simdiff.atomic_file import write_bytes_atomic
+from simdiff.cli.arguments import attach_negative_values, wind_pair
 
 EPILOG = """\
 examples:
@@ -30,6 +31,9 @@ examples:
 
 Fields and defaults: docs/hot-folder.md. Exit status: 0 when every job is done, 1 when any failed, 2 for usage.
 """
+
+#: Options whose value may start with "-" (``--wind -10,0``, ``--gravity -1e1``).
+NEGATIVE_OPTIONS = ("--gravity", "--wind", "--alpha", "--seconds", "--seed")
 
 
 @dataclasses.dataclass
@@ -55,7 +59,9 @@ def build_parser() -> argparse.ArgumentParser:
     g = p.add_argument_group("request fields (override those of every input request)")
     g.add_argument("--prompt")
     g.add_argument("--gravity", type=float, help="g_z in m/s^2, negative pulls down (default -9.81)")
-    g.add_argument("--wind", type=_pair, metavar="WX,WY", help="wind in N along +X and +Z (default 0,0)")
+    g.add_argument("--wind", type=lambda text: list(wind_pair(text)), metavar="WX,WY",
+                   help="wind in N per body segment along +X (left) and +Z (facing) of the first frame "
+                        "(default 0,0)")
     g.add_argument("--alpha", type=float, help="Motion Adapter scale (default: the model's)")
     g.add_argument("--seconds", type=float, help="length, at most 9.8 (default 6)")
     g.add_argument("--seed", type=int)
@@ -72,16 +78,6 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--out", type=Path, default=Path("simdiff-out"), help="output folder (default ./simdiff-out)")
     p.add_argument("--log-level", default="WARNING", choices=("DEBUG", "INFO", "WARNING", "ERROR"))
     return p
-
-
-def _pair(text: str) -> list[float]:
-    parts = text.split(",")
-    if len(parts) != 2:
-        raise argparse.ArgumentTypeError(f"expected two numbers WX,WY, got {text!r}")
-    try:
-        return [float(parts[0]), float(parts[1])]
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected two numbers WX,WY, got {text!r}") from None
 
 
 def _slug(text: str) -> str:
@@ -176,7 +172,11 @@ def summary(jobs: Sequence[Job]) -> str:
 
 
 def main(argv: Sequence[str] | None = None) -> int:
-    args = build_parser().parse_args(argv)
+    argv = sys.argv[1:] if argv is None else argv
+    args = build_parser().parse_args(attach_negative_values(argv, NEGATIVE_OPTIONS))
+    if args.out.exists() and not args.out.is_dir():
+        print(f"simdiff-export: --out {args.out} is a file, not a folder", file=sys.stderr)
+        return 2
     logging.basicConfig(level=args.log_level, format="%(levelname)s %(name)s: %(message)s")
     # Before torch loads: under any CPU contention (other jobs, --workers > 1, MuJoCo beside sampling) OpenMP's
     # spin-waiting made DDIM-50 sampling 5-20x slower on the 2-core machine (1.7 s vs 10-28 s); passive waiting

@@ -14,6 +14,8 @@ import sys
 from pathlib import Path
 from typing import Any, Sequence
 
+from simdiff.cli.arguments import attach_negative_values, wind_pair
+
 EPILOG = """\
 examples:
   simdiff-project walk.bvh --gravity -1.62 --out moon_walk          # the walk on the Moon
@@ -24,14 +26,6 @@ Exit status: 0 when the projection succeeded (or --allow-failure), 1 when the bo
 2 for bad arguments or an unreadable file. The report is written either way.
 """
 FORMATS = ("npz", "bvh", "usd")
-
-
-def _pair(text: str) -> tuple[float, float]:
-    try:
-        x, y = (float(v) for v in text.split(","))
-    except ValueError as exc:
-        raise argparse.ArgumentTypeError(f"expected two numbers 'WX,WY', got {text!r}") from exc
-    return x, y
 
 
 def _formats(text: str) -> tuple[str, ...]:
@@ -48,7 +42,7 @@ def build_parser() -> argparse.ArgumentParser:
                                 epilog=EPILOG, formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("motion", type=Path, metavar="MOTION_FILE")
     p.add_argument("--gravity", type=float, default=-9.81, help="g_z in m/s^2, negative pulls down (default -9.81)")
-    p.add_argument("--wind", type=_pair, default=(0.0, 0.0), metavar="WX,WY",
+    p.add_argument("--wind", type=wind_pair, default=(0.0, 0.0), metavar="WX,WY",
                    help="wind in N per body segment along +X (left) and +Z (facing) of the clip (default 0,0)")
     p.add_argument("--friction", type=float, default=1.0, help="ground friction coefficient (default 1)")
     p.add_argument("--mode", choices=("quality", "fast"), default="quality")
@@ -115,7 +109,8 @@ def project_file(path: Path, out: Path, *, gravity: float = -9.81, wind: tuple[f
 
 
 def main(argv: Sequence[str] | None = None) -> int:
-    args = build_parser().parse_args(argv)
+    argv = sys.argv[1:] if argv is None else argv
+    args = build_parser().parse_args(attach_negative_values(argv, ("--gravity", "--wind", "--friction", "--seed")))
     logging.basicConfig(level=logging.INFO, format="%(levelname)s %(name)s: %(message)s")
     from simdiff.errors import SimDiffError
 
