@@ -4,6 +4,13 @@ Every DCC then shows a body instead of bare bones, with no model files needed. C
 bone, so the twist that positions cannot pin down (see ``exporters.rig``) does not show. Each vertex follows the
 joint that turns its bone; near either end it blends half-way into the neighbouring bone's joint, so elbows and
 knees bend without tearing.
+
+The feet are the exception to "round about the bone": what stands on the floor in a motion is the toe joint (the
+HumanML3D floor is the lowest joint), and a capsule about the ankle-to-toe line, or the shin's end cap at the
+ankle, reaches its radius below the joints, so the soles sank 4-7 cm into the floor. Each foot is instead one
+capsule from the heel to the toe tip whose underside is the sole of a flat foot: level with the toe joint, and as
+far under the ankle as the motion holds the ankle above the toe when that foot stands (``_stance_ankle_height``);
+each shin stops its radius short of the ankle.
 """
 from __future__ import annotations
 
@@ -21,6 +28,8 @@ BONE_RADII: dict[int, float] = {
     12: 0.05, 13: 0.05, 14: 0.05, 15: 0.05, 16: 0.05, 17: 0.05, 18: 0.045, 19: 0.045, 20: 0.04, 21: 0.04,
 }
 END_RADII: dict[int, float] = {10: 0.035, 11: 0.035, 15: 0.1, 20: 0.04, 21: 0.04}
+FEET: dict[int, int] = {10: 7, 11: 8}  # toe joint -> its ankle (simdiff.skeleton order)
+STANCE_BAND = 0.02  # metres: a toe this close to its lowest height in the clip counts as standing
 BLEND_ZONE = 0.2  # fraction of a bone at each end over which the weight blends into the neighbour
 CAPSULE_COUNT = (8, 8)  # trimesh's (around, along) resolution: ~66 vertices a capsule, ~1,800 in all
 INFLUENCES = 2  # joints per vertex (primvars:skel:jointIndices elementSize)
@@ -54,6 +63,29 @@ def _capsule(start: np.ndarray, end: np.ndarray, radius: float) -> tuple[trimesh
     return mesh, np.clip(along, 0.0, 1.0)
 
 
+def _stance_ankle_height(rig: Rig, toe: int) -> float:
+    """How far the ankle stands above the toe joint while that foot stands (median over the frames whose toe is
+    within :data:`STANCE_BAND` of its lowest), at least 0 and under the foot's length."""
+    p, ankle = rig.positions, FEET[toe]
+    standing = p[:, toe, 1] <= p[:, toe, 1].min() + STANCE_BAND
+    height = float(np.median(p[standing, ankle, 1] - p[standing, toe, 1]))
+    return float(np.clip(height, 0.0, 0.7 * np.linalg.norm(rig.offsets[toe])))
+
+
+def _sole_points(rig: Rig, toe: int, radius: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Centre-line points (heel, toe joint, toe tip) in the rest pose of a capsule of ``radius`` whose underside is
+    the sole: the line through the toe joint that the ankle stands :func:`_stance_ankle_height` above once the
+    foot is pitched flat. The rest pose holds the ankle-to-toe bone level, so that line is pitched by the same
+    angle against it in the rest pose."""
+    rest = rig.rest_world()
+    ankle, tip = rest[FEET[toe]], rest[toe] + rig.end_sites[toe]
+    length = max(float(np.linalg.norm(rest[toe] - ankle)), 1e-9)
+    slope = _stance_ankle_height(rig, toe) / length  # the sole's rise per metre forward, in the rest pose
+    up = np.array([0.0, radius, 0.0])
+    tip_ahead = float(np.linalg.norm(tip - rest[toe]))
+    return (ankle + up - [0.0, slope * length, 0.0], rest[toe] + up, tip + up + [0.0, slope * tip_ahead, 0.0])
+
+
 def _weights(along: np.ndarray, driver: int, before: int | None, after: int | None) -> tuple[np.ndarray, np.ndarray]:
     """Two influences per vertex: the bone's own joint, and the neighbour's joint inside the blend zones."""
     other = np.full(along.shape, driver)
@@ -76,12 +108,19 @@ def build_mannequin(rig: Rig) -> SkinnedMesh:
         before = PARENTS[driver] if driver != 0 else None
         grandkids = [j for j in range(NUM_JOINTS) if PARENTS[j] == child]
         after = child if grandkids or child in END_SITE_LENGTHS else None
-        mesh, along = _capsule(rest[driver], rest[child], BONE_RADII[child])
+        start, end, radius = rest[driver], rest[child], BONE_RADII[child]
+        if child in FEET:  # heel to toe joint, on the sole
+            start, end = _sole_points(rig, child, radius)[:2]
+        elif child in FEET.values():  # the shin's end cap stops at the ankle
+            end = end + radius * (start - end) / max(float(np.linalg.norm(start - end)), 1e-9)
+        mesh, along = _capsule(start, end, radius)
         idx, w = _weights(along, driver, before, after)
         pieces.append(mesh), indices.append(idx), weights.append(w)
     for leaf, radius in END_RADII.items():
-        tip = rest[leaf] + rig.end_sites[leaf]
-        mesh, along = _capsule(rest[leaf], tip, radius)
+        start, tip = rest[leaf], rest[leaf] + rig.end_sites[leaf]
+        if leaf in FEET:  # toe joint to toe tip, on the sole
+            start, tip = _sole_points(rig, leaf, radius)[1:]
+        mesh, along = _capsule(start, tip, radius)
         idx, w = _weights(along, leaf, PARENTS[leaf], None)
         pieces.append(mesh), indices.append(idx), weights.append(w)
 

@@ -146,6 +146,21 @@ def test_mannequin_is_bound_and_follows_the_joints(walk, tmp_path):
         assert nearest.min(axis=1).max() < 0.25
 
 
+def test_the_mannequin_stands_on_the_floor_not_in_it(tmp_path):
+    """A real HumanML3D clip (its floor is its lowest joint): the skinned body's underside follows the joints down
+    to the floor. Round capsules about the foot bones sank the soles 45-53 mm below it in every frame."""
+    from tests.conftest import shared_path
+
+    joints = np.load(shared_path("humanml3d", "new_joints", "012314.npy")).astype(np.float32)
+    stage = Usd.Stage.Open(str(write_usd(Motion(joints), tmp_path / "clip.usdc")))
+    frames = range(0, len(joints), 3)
+    lowest = np.array([skinned_points(stage, Usd.TimeCode(f))[:, 1].min() for f in frames])
+    below_floor = joints[:, :, 1].min() - lowest
+    assert np.percentile(below_floor, 90) < 0.01 and np.median(below_floor) < 0.005, below_floor
+    under_joints = joints[list(frames), :, 1].min(axis=1) - lowest  # the soles' thickness under the lowest joint
+    assert np.median(under_joints) < 0.01 and under_joints.min() > -0.001
+
+
 def write_synthetic_smpl(path, rest_joints):
     """An SMPL-format model file (plain numpy arrays, as smplx reads them): a small sphere at each joint,
     skinned rigidly to it, and a J_regressor that averages each sphere back to its centre."""
