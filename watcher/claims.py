@@ -63,7 +63,8 @@ def default_host_id() -> str:
 
 
 def process_start(pid: int) -> int | None:
-    """Start time of ``pid`` in clock ticks since boot (Linux /proc), or None when it is not running."""
+    """Start time of ``pid`` in clock ticks since boot (Linux /proc), or None when it is not running (a zombie
+    counts as not running: a supervisor that has not reaped the crashed daemon must not keep its claims alive)."""
     try:
         stat = Path(f"/proc/{pid}/stat").read_text()
     except OSError:
@@ -78,6 +79,8 @@ def process_start(pid: int) -> int | None:
         return None
     # The command name (field 2) may hold spaces and parentheses: split after its closing parenthesis.
     fields = stat[stat.rindex(")") + 2:].split()
+    if fields[0] in ("Z", "X"):  # field 3, the state: a zombie (dead, not yet reaped by its parent) or dead
+        return None
     return int(fields[19])  # field 22 overall: starttime
 
 
@@ -246,7 +249,10 @@ def commit(claim: Claim, layout: Layout, overwrite: bool) -> bool:
         _rename(target, old)
     if not target.exists():  # an older failed submission of this id is superseded: never in done/ and failed/
         for stale in (layout.failed_request(claim.job_id), layout.failed_error(claim.job_id)):
-            stale.unlink(missing_ok=True)
+            try:
+                stale.unlink()
+            except (FileNotFoundError, NotADirectoryError):  # none there (or no failed/ folder to hold one)
+                pass
     try:
         os.rename(claim.out, target)
     except OSError as exc:

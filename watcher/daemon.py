@@ -123,6 +123,10 @@ class Daemon:
         self._stopping = threading.Event()
         self._cancel = threading.Event()
         self._seen_claims: dict[str, tuple[int | None, float]] = {}
+        # Terminal moves that the filesystem refused (failed/ or done/ not writable, a full disk), by claim folder
+        # name. The claim stays in processing/ and heartbeated and the dispatcher retries the move, so a passing
+        # fault neither kills the daemon nor strands the job until a restart.
+        self._deferred: dict[str, _Deferred] = {}
         # watchdog's inotify emitter holds an unmatched IN_MOVED_FROM for 0.5 s to pair it, and every later event
         # waits behind it; our own claim renames are such events, so right after one we list incoming/ ourselves.
         self._blind_until = 0.0
@@ -146,6 +150,7 @@ class Daemon:
         finally:
             observer.stop()
             self._shutdown(workers)
+            self._retry_deferred(final=True)
             observer.join(timeout=5)
         log.info("stopped (%s)", ", ".join(f"{k} {v}" for k, v in self.counts.items()))
 
@@ -207,25 +212,31 @@ class Daemon:
         beat_every = max(0.2, min(s.stale / 6, 5.0))
         claims_every = max(0.2, min(s.stale / 3, s.rescan))
         now = time.monotonic()
-        next_rescan, next_claims, next_beat = now + s.rescan, now + claims_every, now + beat_every
+        due = {"beat": now + beat_every, "claims": now + claims_every, "rescan": now + s.rescan}
+        every = {"beat": beat_every, "claims": claims_every, "rescan": s.rescan}
         while not self._stopping.is_set():
-            now = time.monotonic()
-            if now >= next_beat:
-                self._beat()
-                next_beat = now + beat_every
-            if now >= next_claims:
-                self._scan_claims()
-                next_claims = now + claims_every
-            if now >= next_rescan:
-                self._scan_incoming()
-                next_rescan = now + s.rescan
-            if now < self._blind_until:
-                self._scan_incoming()
-            self._evaluate_pending()
-            wake = min(next_beat, next_claims, next_rescan)
-            busy = self._pending or now < self._blind_until
-            timeout = 0.1 if busy else max(0.0, wake - time.monotonic())
-            self._drain_hints(timeout)
+            try:
+                self._dispatch_once(due, every)
+            except OSError:  # e.g. processing/ not writable: the queue on disk is intact, so log and go on
+                log.exception("filesystem error in the dispatcher; going on in 1 s")
+                self._stopping.wait(1.0)
+
+    def _dispatch_once(self, due: dict[str, float], every: dict[str, float]) -> None:
+        """One pass: the periodic duties that are due, the pending files, deferred moves, then wait for hints."""
+        now = time.monotonic()
+        for duty, run in (("beat", self._beat), ("claims", self._scan_claims), ("rescan", self._scan_incoming)):
+            if now >= due[duty]:
+                run()
+                due[duty] = now + every[duty]
+        if now < self._blind_until:
+            self._scan_incoming()
+        self._evaluate_pending()
+        self._retry_deferred()
+        with self._lock:
+            retries = [d.due for d in self._deferred.values()]
+        busy = self._pending or now < self._blind_until
+        timeout = 0.1 if busy else max(0.0, min(*due.values(), *retries) - time.monotonic())
+        self._drain_hints(timeout)
 
     def _drain_hints(self, timeout: float) -> None:
         try:
@@ -308,6 +319,12 @@ class Daemon:
             claim = claims.claim_incoming(self.layout, name, job_id, self.token)
         except FileExistsError:  # this daemon is still running the previous job of that id
             claim = None
+        except OSError as exc:  # processing/ refused the rename: the file stays in incoming/, tried again later
+            if holds_worker:
+                self._free.release()
+            self._pending[name] = _Pending()
+            log.error("%s: cannot claim it (%s); it stays in incoming/", job_id, exc)
+            return
         if claim is None:
             if holds_worker:
                 self._free.release()
@@ -371,7 +388,7 @@ class Daemon:
 
     def _beat(self) -> None:
         with self._lock:
-            owned = list(self._owned.items())
+            owned = list(self._owned.items()) + [(k, d.claim) for k, d in self._deferred.items()]
         for key, claim in owned:
             if not claims.heartbeat(claim):
                 log.warning("%s: claim lost (taken over by another daemon); abandoning it", claim.job_id)
@@ -484,8 +501,13 @@ class Daemon:
         result["job"] = {"id": claim.job_id, "claim": claim.token, "attempts": attempt, "host": self.token.host,
                          "pid": self.token.pid, "wall_s": time.perf_counter() - start}
         write_result(claim.out, result)
+        outputs = len(result.get("outputs", []))
+        self._attempt_move(claim, f"done/{claim.job_id}/",
+                           lambda: self._commit(claim, request.overwrite, outputs, time.perf_counter() - start))
+
+    def _commit(self, claim: Claim, overwrite: bool, outputs: int, wall_s: float) -> None:
         try:
-            committed = claims.commit(claim, self.layout, request.overwrite)
+            committed = claims.commit(claim, self.layout, overwrite)
         except FileNotFoundError:
             log.warning("%s: claim lost before the commit; another daemon redoes it", claim.job_id)
             return
@@ -494,9 +516,38 @@ class Daemon:
                                                         "of the same id meanwhile", stage="duplicate"))
             return
         self.counts["done"] += 1
-        n = len(result.get("outputs", []))
-        log.info("%s: done in %.1fs -> done/%s/ (%d output file(s))", claim.job_id, time.perf_counter() - start,
-                 claim.job_id, n)
+        log.info("%s: done in %.1fs -> done/%s/ (%d output file(s))", claim.job_id, wall_s, claim.job_id, outputs)
+
+    # ---- terminal moves the filesystem refused: retried ---------------------------------------------------------
+
+    def _attempt_move(self, claim: Claim, where: str, move: Callable[[], None], delay: float = 1.0) -> None:
+        """Run ``move`` (a commit into done/ or a move into failed/, named by ``where``). On a filesystem error
+        keep the claim (still heartbeated) and retry the move from the dispatcher after ``delay`` seconds, the
+        delay doubling up to a minute."""
+        try:
+            move()
+        except OSError as exc:
+            with self._lock:
+                self._deferred[claim.path.name] = _Deferred(claim, where, move, time.monotonic() + delay,
+                                                            min(2 * delay, 60.0))
+            log.error("%s: cannot move it to %s (%s); it stays in processing/, tried again in %gs",
+                      claim.job_id, where, exc, delay)
+
+    def _retry_deferred(self, final: bool = False) -> None:
+        """Retry the deferred moves that are due (``final``: all of them, once, before the daemon exits)."""
+        now = time.monotonic()
+        with self._lock:
+            items = [self._deferred.pop(k) for k, d in list(self._deferred.items()) if final or d.due <= now]
+        for d in items:
+            if not d.claim.path.is_dir():
+                log.warning("%s: claim lost (taken over by another daemon) before the move to %s", d.claim.job_id,
+                            d.where)
+                continue
+            log.info("%s: trying the move to %s again", d.claim.job_id, d.where)
+            self._attempt_move(d.claim, d.where, d.move, d.delay)
+            if final and d.claim.path.name in self._deferred:
+                log.warning("%s: left in processing/ (the move to %s still fails); the next start runs it again",
+                            d.claim.job_id, d.where)
 
     # ---- terminal moves ----------------------------------------------------------------------------------------
 
@@ -513,17 +564,37 @@ class Daemon:
             "host": self.token.host,
             "failed_at": time.time(),
         }
-        claims.fail(claim, self.layout, error)
-        self.counts["failed"] += 1
-        log.info("%s: failed (%s): %s -> failed/%s.error.json", claim.job_id, stage, _one_line(str(exc)),
-                 claim.job_id)
+
+        def move() -> None:
+            claims.fail(claim, self.layout, error)
+            self.counts["failed"] += 1
+            log.info("%s: failed (%s): %s -> failed/%s.error.json", claim.job_id, stage, _one_line(str(exc)),
+                     claim.job_id)
+
+        self._attempt_move(claim, f"failed/{claim.job_id}.error.json", move)
 
     def _release(self, claim: Claim, why: str) -> None:
-        if claims.release(claim, self.layout):
+        try:
+            released = claims.release(claim, self.layout)
+        except OSError as exc:  # incoming/ refused it: the claim stays, and the next start recovers it
+            log.error("%s: cannot requeue it to incoming/ (%s); left claimed in processing/", claim.job_id, exc)
+            return
+        if released:
             self.counts["requeued"] += 1
             log.info("%s: requeued to incoming/ (%s)", claim.job_id, why)
         else:  # a newer file of that id waits in incoming/: leave the claim for recovery after we exit
             log.warning("%s: left claimed (incoming/ already holds a newer file of that id)", claim.job_id)
+
+
+@dataclasses.dataclass(frozen=True)
+class _Deferred:
+    """A terminal move to retry: ``move()`` into ``where``, next at ``due`` (monotonic), then ``delay`` later."""
+
+    claim: Claim
+    where: str
+    move: Callable[[], None]
+    due: float
+    delay: float
 
 
 class _Status:

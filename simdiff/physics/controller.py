@@ -24,7 +24,7 @@ import contextlib
 import dataclasses
 import logging
 import threading
-from typing import Iterator
+from typing import Any, Callable, Iterator
 
 import mujoco
 import mujoco.rollout
@@ -325,8 +325,9 @@ class Tracker:
     """Runs the MPC loop for one reference under one environment. Not thread-safe; one per projection."""
 
     def __init__(self, humanoid: Humanoid, ref: Reference, env: Environment, wind_force: np.ndarray,
-                 cfg: ControllerConfig, seed: int):
+                 cfg: ControllerConfig, seed: int, progress: Callable[[int, int], Any] | None = None):
         self.h, self.ref, self.env = humanoid, ref, env
+        self.progress = progress  # (simulation steps done, of the reference's), after each replan
         self.model = with_sensors(humanoid)
         self.rng = np.random.default_rng(seed)
         self.dt = env.timestep
@@ -484,6 +485,13 @@ class Tracker:
         last = ref.num_steps - 1
         sens_out = np.zeros((ref.num_steps, model.nsensordata))
         best_knots = np.zeros((cfg.knots, model.nu))
+        try:
+            return self._loop(model, data, state, sens_out, best_knots, last)
+        finally:  # also when progress() raised: the rollout threads must not outlive the projection
+            self.pool.close()
+
+    def _loop(self, model, data, state, sens_out, best_knots, last) -> Rollout:
+        ref, cfg = self.ref, self.cfg
         n0, replans, diverged_at = 0, 0, None
         k = cfg.samples
         while n0 < last:
@@ -532,13 +540,14 @@ class Tracker:
             # Warm start: the executed spline, shifted by what was executed.
             best_knots = self._basis(self.knot_times + execute) @ plan
             n0 += execute
+            if self.progress is not None:
+                self.progress(n0, last)
         if diverged_at is not None:  # hold the last good pose so the output stays finite
             sens_out[n0:] = sens_out[n0 - 1] if n0 > 0 else self.sens_buf[0, 0]
         else:
             mujoco.mj_setState(model, data, state, mujoco.mjtState.mjSTATE_FULLPHYSICS.value)
             mujoco.mj_forward(model, data)
             sens_out[last] = data.sensordata
-        self.pool.close()
         frames = sens_out[:: ref.steps_per_frame, _POS].reshape(-1, 22, 3)
         return Rollout(joints=frames, pelvis_height=frames[:, 0, 2].copy(), diverged=diverged_at is not None,
                        diverged_at=diverged_at, assist_impulse=self.assist_impulse, replans=replans)
@@ -580,7 +589,8 @@ def engine_warnings_logged() -> Iterator[None]:
 
 
 def track(humanoid: Humanoid, ref: Reference, env: Environment, wind_force: np.ndarray,
-          cfg: ControllerConfig, seed: int = 0) -> Rollout:
-    """Simulate the humanoid tracking ``ref`` under ``env``; see the module docstring."""
+          cfg: ControllerConfig, seed: int = 0, progress: Callable[[int, int], Any] | None = None) -> Rollout:
+    """Simulate the humanoid tracking ``ref`` under ``env``; see the module docstring. ``progress(done, total)``
+    (simulation steps) after each replan; an exception it raises stops the rollout and propagates."""
     with engine_warnings_logged():
-        return Tracker(humanoid, ref, env, wind_force, cfg, seed).run()
+        return Tracker(humanoid, ref, env, wind_force, cfg, seed, progress).run()

@@ -36,7 +36,7 @@ import logging
 import os
 import time
 from pathlib import Path
-from typing import Any
+from typing import Any, Callable
 
 import numpy as np
 
@@ -193,9 +193,34 @@ def window_spans(frames: int, window: float | None, overlap: float, fps: float =
         start += step
 
 
-def _track_windows(humanoid, ref, env, wind, cfg, seed: int, spans: list[tuple[int, int]]):
+class _Interrupted(BaseException):
+    """Carries an exception raised by ``project``'s ``progress`` past its catch-all (which turns a simulator error
+    into a failed report), so the caller gets its own exception back."""
+
+    def __init__(self, error: Exception) -> None:
+        super().__init__(error)
+        self.error = error
+
+
+def _frame_progress(progress: Callable[[int, int], Any] | None, frames: int, span: tuple[int, int]):
+    """``track``'s (steps done, steps) in the window ``span`` as ``progress(frames done, frames)`` of the clip."""
+    if progress is None:
+        return None
+
+    def report(done: int, total: int) -> None:
+        try:
+            progress(span[0] + round(done / max(total, 1) * (span[1] - 1 - span[0])), frames - 1)
+        except Exception as exc:
+            raise _Interrupted(exc) from exc
+
+    return report
+
+
+def _track_windows(humanoid, ref, env, wind, cfg, seed: int, spans: list[tuple[int, int]], progress=None):
     """Track each span from the reference state at its start; cross-fade the overlaps (dataset use only)."""
-    parts = [track(humanoid, ref.window(a, b), env, wind, cfg, seed * 1009 + i) for i, (a, b) in enumerate(spans)]
+    frames = spans[-1][1]
+    parts = [track(humanoid, ref.window(a, b), env, wind, cfg, seed * 1009 + i,
+                   _frame_progress(progress, frames, (a, b))) for i, (a, b) in enumerate(spans)]
     if len(parts) == 1:
         return parts[0]
     joints = np.zeros((spans[-1][1], 22, 3))
@@ -220,7 +245,8 @@ def _track_windows(humanoid, ref, env, wind, cfg, seed: int, spans: list[tuple[i
 
 def project(joints: Any, env: Environment | None = None, mode: str = "quality", seed: int = 0, *,
             stats: Any = None, config: ControllerConfig | None = None, fps: float = FPS,
-            window: float | None = None, overlap: float = 0.5, retime_flights: bool = False) -> Projection:
+            window: float | None = None, overlap: float = 0.5, retime_flights: bool = False,
+            progress: Callable[[int, int], Any] | None = None) -> Projection:
     """Simulate ``joints`` (T, 22, 3), 20 fps, Y up, under ``env`` and return the physically plausible rollout.
 
     ``mode``: "quality" (24 samples replanned at 30 Hz) or "fast" (16 samples); ``config``
@@ -231,8 +257,18 @@ def project(joints: Any, env: Environment | None = None, mode: str = "quality", 
     ``retime_flights``: under a gravity weaker than Earth's, track the recording with each flight as long as the
     same take-off flies there (``simdiff.physics.retime``) instead of its recorded timing; off by default (see
     docs/physics.md for what it changes).
+    ``progress(frames simulated, frames to simulate)``: called as the rollout advances (30 times a simulated
+    second); an exception it raises (a daemon shutting down) stops the projection and is raised again here, the one
+    exception to "never raises".
     Deterministic in (joints, env, mode/config, seed, window, retime_flights).
     """
+    try:
+        return _project(joints, env, mode, seed, stats, config, fps, window, overlap, retime_flights, progress)
+    except _Interrupted as interrupted:
+        raise interrupted.error
+
+
+def _project(joints, env, mode, seed, stats, config, fps, window, overlap, retime_flights, progress) -> Projection:
     start = time.perf_counter()
     env = Environment() if env is None else env
     if not isinstance(env, Environment):
@@ -258,7 +294,7 @@ def project(joints: Any, env: Environment | None = None, mode: str = "quality", 
         ref = retarget(humanoid, target, floor, env.steps_per_frame, fps,
                        flight_gravity=env.gravity if flights else EARTH_GRAVITY)
         spans = window_spans(len(clip), window, overlap, fps)
-        rollout = _track_windows(humanoid, ref, env, wind_vector(clip, env.wind), cfg, seed, spans)
+        rollout = _track_windows(humanoid, ref, env, wind_vector(clip, env.wind), cfg, seed, spans, progress)
     except Exception as exc:  # the contract: a well-formed motion gets a report, never a crash
         log.exception("physics projection failed inside the simulator")
         return _failed(arr, f"simulation error: {type(exc).__name__}: {exc}", env, mode, seed, start)

@@ -70,6 +70,26 @@ def test_same_inputs_give_the_same_rollout(hop):
     assert not np.array_equal(a.joints, c.joints)
 
 
+def test_progress_reports_the_simulated_frames_and_its_exception_stops_the_projection(hop):
+    clip = hop[:30]
+    calls = []
+    plain = project(clip, mode="fast", config=TINY)
+    reported = project(clip, mode="fast", config=TINY, progress=lambda done, total: calls.append((done, total)))
+    np.testing.assert_array_equal(reported.joints, plain.joints)  # watching does not change the rollout
+    assert len(calls) > 5 and all(total == 29 for _, total in calls)
+    assert [d for d, _ in calls] == sorted(d for d, _ in calls) and calls[-1][0] == 29
+
+    class Stop(Exception):
+        pass
+
+    def stop_at_frame_10(done, total):
+        if done >= 10:
+            raise Stop("shutting down")
+
+    with pytest.raises(Stop, match="shutting down"):  # not swallowed into a failed report
+        project(clip, mode="fast", config=TINY, progress=stop_at_frame_10)
+
+
 def test_standing_start_is_tracked_in_quality_mode(hop):
     clip = hop[:30]  # 1.5 s: the hop clip's standing start
     result = project(clip, mode="quality", seed=0)

@@ -6,6 +6,7 @@ import os
 import subprocess
 import sys
 import threading
+import time
 from pathlib import Path
 
 import pytest
@@ -61,6 +62,21 @@ def test_dead_process_is_detected():
     child.kill()
     child.wait()
     assert token.is_dead()
+
+
+def test_a_killed_daemon_its_parent_has_not_reaped_is_dead():
+    """A zombie keeps its /proc entry and start time until its parent waits for it; it holds no claim."""
+    child = subprocess.Popen([sys.executable, "-c", "import time; time.sleep(30)"])
+    token = Token("h", child.pid, claims.process_start(child.pid))
+    child.kill()
+    deadline = time.monotonic() + 10
+    while Path(f"/proc/{child.pid}/stat").read_text().split(")")[-1].split()[0] != "Z":
+        assert time.monotonic() < deadline, "the child never became a zombie"
+        time.sleep(0.01)
+    try:
+        assert token.is_dead()
+    finally:
+        child.wait()
 
 
 def test_exactly_one_of_many_racing_claimants_wins(layout: Layout):

@@ -310,3 +310,67 @@ def test_unknown_model_is_refused_when_accepted_and_user_models_are_accepted(run
     # the result is published before the claim is dropped (claims.commit), so the claim may outlive it briefly
     wait_for(lambda: listing(d.root / "processing") == [], 5, "the claim to be removed after the commit")
     assert failed(d.root, "half") is None
+
+
+def _block(folder: Path) -> Path:
+    """Make ``folder`` refuse every move into it, as a folder without write permission or a full disk would: a
+    regular file takes its place (root ignores permissions, a file refuses everyone). Returns where it went."""
+    aside = folder.with_name(folder.name + ".aside")
+    folder.rename(aside)
+    folder.write_text("in the way")
+    return aside
+
+
+def _unblock(folder: Path, aside: Path) -> None:
+    folder.unlink()
+    aside.rename(folder)
+
+
+def test_an_unwritable_failed_folder_delays_the_failure_and_never_stops_the_daemon(run_daemon):
+    d = run_daemon()
+    aside = _block(d.root / "failed")
+    drop(d.root, "bad.json", {"prompt": "walk", "gravity": 4})
+    wait_for(lambda: listing(d.root / "processing") != [], 5, "bad to be claimed")
+    time.sleep(1.5)  # a move into failed/ was refused, and retried
+    assert d.thread.is_alive() and listing(d.root / "processing") != []
+    drop(d.root, "good.json", {"prompt": "walk"})  # the queue goes on meanwhile
+    wait_for(lambda: done(d.root, "good"), 30, "good to be done while failed/ refuses moves")
+    _unblock(d.root / "failed", aside)
+    err = wait_for(lambda: failed(d.root, "bad"), 10, "bad to reach failed/ once it is writable again")
+    assert err["stage"] == "schema" and [e["path"] for e in err["errors"]] == ["$.gravity"]
+    wait_for(lambda: listing(d.root / "processing") == [], 5, "the claim to be dropped")
+
+
+def test_a_refused_commit_keeps_the_outputs_and_lands_them_once_done_is_writable(run_daemon, tmp_path: Path):
+    d = run_daemon()
+    aside = _block(d.root / "done")
+    drop(d.root, "walk.json", {"prompt": "walk"})
+    claim = wait_for(lambda: next((p for p in (d.root / "processing").iterdir() if (p / "out" / "result.json")
+                                   .exists()), None), 30, "the job to finish into its claim")
+    time.sleep(1.5)  # the commit was refused, and retried
+    assert d.thread.is_alive() and claim.is_dir() and failed(d.root, "walk") is None
+    _unblock(d.root / "done", aside)
+    wait_for(lambda: done(d.root, "walk"), 10, "the outputs to land in done/ once it is writable again")
+    assert ledger(tmp_path) == ["walk"]  # committed as it was, not run again
+    wait_for(lambda: listing(d.root / "processing") == [], 5, "the claim to be dropped")
+
+
+def test_a_shutdown_stops_a_running_verification_and_requeues_the_job(run_daemon):
+    """The real verification stage (MuJoCo replaying a 9.2 s mocap hop, 10-20 s of wall) is interrupted at its
+    next replan, not after it: the job is back in incoming/ within the grace period."""
+    from simdiff import Motion, pipeline
+    from tests.conftest import shared_path
+
+    def verifying_job(request, out_dir, progress):
+        hop = np.load(shared_path("mocap", "joints22", "cmu_131_03_joints22.npy")).astype(np.float32)
+        return pipeline.deliver(request, [Motion(hop, text=request.prompt, seed=request.seed)], out_dir, progress)
+
+    d = run_daemon(job=verifying_job, grace=0.5)
+    drop(d.root, "hop.json", {"prompt": "a person hops", "formats": ["npz"]})
+    wait_for(lambda: any(json.loads(p.read_text()).get("stage") == "verify" and json.loads(p.read_text())["step"] > 0
+                         for p in (d.root / "processing").glob("*/status.json")), 60, "the verification to run")
+    start = time.monotonic()
+    d.stop()
+    assert time.monotonic() - start < 4
+    assert listing(d.root / "incoming") == ["hop.json"] and listing(d.root / "processing") == []
+    assert listing(d.root / "done") == []
