@@ -99,6 +99,14 @@ def write(motion: Motion, path: str | Path, *, scale: float = 1.0, fps: float | 
     return path
 
 
+def rigid_error(motion: Motion) -> float:
+    """The largest distance (metres) between a joint of ``motion`` and the same joint of its BVH (the rigid rig),
+    over every frame at the motion's own rate: 0 up to rounding for a rigid skeleton (mocap), more for a
+    generated one whose bones change length from frame to frame."""
+    rig = build_rig(check_motion(motion))
+    return float(np.linalg.norm(rig.joints() - rig.positions, axis=-1).max())
+
+
 # ---------------------------------------------------------------- reading (for verification)
 
 @dataclasses.dataclass(frozen=True)

@@ -32,6 +32,8 @@ FORMATS = ("usd", "usdc", "usdz", "bvh", "npz", "preview")
 SUFFIXES = {"usd": ".usda", "usdc": ".usdc", "usdz": ".usdz", "bvh": ".bvh", "npz": ".npz", "preview": ".gif"}
 #: BVH has no unit field: lengths are scaled instead.
 BVH_SCALE = {"m": 1.0, "cm": 100.0}
+#: A BVH whose joints lie further than this (mm) from the motion's gets a warning in result.json.
+BVH_WARN_MM = 10.0
 RESULT_NAME = "result.json"
 RESULT_FORMAT_VERSION = 1
 
@@ -180,13 +182,21 @@ def deliver(request: Request, motions: Sequence[Any], out_dir: Path, progress: P
     if request.export_simulated:
         jobs += [(k, m, True) for k, m in simulated]
     outputs: list[dict[str, Any]] = []
+    notes: list[str] = []  # what the export says about the files (a BVH that cannot hold the exact joints)
     total = len(jobs) * len(request.formats)
     for k, motion, is_sim in jobs:
         for fmt in request.formats:
             path = out_dir / (output_stem(request, k, is_sim) + SUFFIXES[fmt])
             _export(fmt, motion, path, request)
-            outputs.append({"path": path.name, "format": fmt, "sample": k,
-                            "motion": "simulated" if is_sim else "generated", **file_digest(path)})
+            output = {"path": path.name, "format": fmt, "sample": k,
+                      "motion": "simulated" if is_sim else "generated", **file_digest(path)}
+            if fmt == "bvh":
+                output["max_joint_error_mm"] = error_mm = _bvh_error_mm(motion)
+                if error_mm > BVH_WARN_MM:
+                    notes.append(f"{path.name}: BVH bones keep one length, so its joints lie up to {error_mm:.0f} mm "
+                                 "from the motion's, whose bones change length between frames; the USD and NPZ "
+                                 "files hold the exact joints")
+            outputs.append(output)
             progress("export", len(outputs), total)
     timings["export_s"] = time.perf_counter() - t0
     timings["total_s"] = generate_s + time.perf_counter() - start
@@ -203,7 +213,7 @@ def deliver(request: Request, motions: Sequence[Any], out_dir: Path, progress: P
         "metrics": metrics,
         "verification": _verification_summary(samples) if request.verify else None,
         # what the generator said about the request (an environment outside the trained ranges, say), once each
-        "warnings": list(dict.fromkeys(w for m in motions for w in m.meta.get("warnings", ()))),
+        "warnings": list(dict.fromkeys([*(w for m in motions for w in m.meta.get("warnings", ())), *notes])),
         "timings": timings,
         "versions": versions(),
     }
@@ -230,12 +240,16 @@ def _verify(request: Request, motions: Sequence[Any], progress: Progress) -> tup
 
     env = physics.Environment(gravity=request.gravity, wind=tuple(request.wind))
     samples, simulated = [], []
+    total = sum(m.num_frames for m in motions)  # progress in simulated frames, so a shutdown can stop a long one
+    before = 0
     for k, motion in enumerate(motions):
-        progress("verify", k, len(motions))
+        progress("verify", before, total)
+        start, before = before, before + motion.num_frames
         info = _sample_info(k, motion)
         info["metrics"] = _plain_metrics(physics_metrics([np.asarray(motion.joints)]))
         try:
-            projection = physics.project(motion.joints, env, seed=request.seed + k)
+            projection = physics.project(motion.joints, env, seed=request.seed + k,
+                                         progress=lambda done, _: progress("verify", start + done, total))
         except InvalidMotionError as exc:
             info["verification"] = {"success": False, "tracked": False, "simulated": False,
                                     "reason": f"not simulated: {exc}"}
@@ -250,7 +264,7 @@ def _verify(request: Request, motions: Sequence[Any], progress: Progress) -> tup
         simulated.append((k, motion.replace(joints=projection.joints, features=None, rotations=None, root=None,
                                             meta={**motion.meta, "simulated": True})))
         samples.append(info)
-    progress("verify", len(motions), len(motions))
+    progress("verify", total, total)
     return samples, simulated
 
 
@@ -266,6 +280,12 @@ def _verification_summary(samples: Sequence[Mapping[str, Any]]) -> dict[str, Any
         "success_rate": float(np.mean([bool(r.get("success")) for r in reports])),
         "tracked_rate": float(np.mean([bool(r.get("tracked")) for r in reports])),
     }
+
+
+def _bvh_error_mm(motion: Any) -> float:
+    from exporters.bvh import rigid_error
+
+    return round(rigid_error(motion) * 1000, 2)
 
 
 def _export(fmt: str, motion: Any, path: Path, request: Request) -> None:

@@ -38,7 +38,9 @@ def test_run_generates_exports_and_describes_every_file(models, tmp_path):
         assert o["bytes"] == len(data) and o["sha256"] == hashlib.sha256(data).hexdigest()
     assert result["request"] == req.to_dict() and result["request"]["wind"] == [3.0, 0.0]
     assert result["samples"][0]["frames"] == 30 and result["samples"][0]["meta"]["model"] == NAME
-    assert result["verification"] is None and result["metrics"] is None and result["warnings"] == []
+    assert result["verification"] is None and result["metrics"] is None
+    # an untrained model's bones change length wildly: the BVH says so, and nothing else warns
+    assert [w.split(":")[0] for w in result["warnings"]] == ["job.bvh"]
     assert set(result["timings"]) == {"generate_s", "verify_s", "export_s", "total_s"}
     assert result["versions"]["numpy"] == np.__version__
     stages = [c[0] for c in calls]
@@ -156,6 +158,29 @@ def test_every_format_is_written_and_reads_back(models, tmp_path):
         assert gif.n_frames >= 2
 
 
+def test_a_bvh_that_cannot_hold_the_joints_says_how_far_off_it_is(tmp_path):
+    """Mocap keeps its bone lengths: its BVH is within the bound, no warning. Stretching a forearm by 30% on every
+    other frame (as a generated skeleton's bones stretch) moves its hand that far off in the BVH: a warning names
+    the file; the USD keeps the joints exactly."""
+    from simdiff import Motion
+
+    walk = np.load(shared_path("mocap", "joints22", "cmu_02_01_joints22.npy"))[:24]
+    req = parse_request(json.dumps({"prompt": "a person walks", "frames": 24, "verify": False,
+                                    "formats": ["bvh", "usd"]}).encode(), "walk")
+    result = pipeline.deliver(req, [Motion(joints=walk, seed=0)], tmp_path / "rigid")
+    bvh = result["outputs"][0]
+    assert bvh["format"] == "bvh" and bvh["max_joint_error_mm"] < pipeline.BVH_WARN_MM
+    assert "max_joint_error_mm" not in result["outputs"][1] and result["warnings"] == []
+    stretched = walk.copy()
+    elbow, wrist = 19, 21  # right elbow and wrist (simdiff.skeleton order)
+    stretched[::2, wrist] += 0.3 * (walk[::2, wrist] - walk[::2, elbow])
+    result = pipeline.deliver(req, [Motion(joints=stretched, seed=0)], tmp_path / "stretched")
+    error = result["outputs"][0]["max_joint_error_mm"]
+    forearm = np.linalg.norm(walk[:, wrist] - walk[:, elbow], axis=-1)
+    assert 0.1 * forearm.min() * 1000 < error < 0.3 * forearm.max() * 1000
+    assert [w.split(":")[0] for w in result["warnings"]] == ["walk.bvh"] and f"{error:.0f} mm" in result["warnings"][0]
+
+
 def test_verification_replays_real_mocap_in_mujoco_and_exports_the_simulation(tmp_path):
     """deliver() is run() after generation: a real walk, real MuJoCo under lunar gravity, the replay exported."""
     from simdiff import Motion
@@ -176,7 +201,9 @@ def test_verification_replays_real_mocap_in_mujoco_and_exports_the_simulation(tm
         assert sim["joints"].shape == ref["joints"].shape == (24, 22, 3)
         assert not np.allclose(sim["joints"], ref["joints"])  # a simulation, not a copy
     np.testing.assert_allclose(np.load(tmp_path / "walk.npz")["joints"], walk, atol=1e-5)
-    assert ("verify", 0, 1) in calls and ("verify", 1, 1) in calls
+    verify = [c[1:] for c in calls if c[0] == "verify"]  # simulated frames of all samples, as they advance
+    assert verify[0] == (0, 24) and verify[-1] == (24, 24) and len(verify) > 3
+    assert [step for step, _ in verify] == sorted(step for step, _ in verify)
 
 
 def test_a_motion_the_simulator_refuses_is_reported_not_fatal(models, tmp_path):
