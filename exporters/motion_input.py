@@ -56,11 +56,22 @@ def generator_version() -> str:
     return f"simdiff {simdiff.__version__}"
 
 
+def sample_of(motion: Motion) -> tuple[int, int] | None:
+    """(index, count) of a motion sampled with others in one request (they share its seed, so the index is what
+    tells them apart and reproduces one), from ``meta``; None for a lone or unknown one."""
+    index, count = motion.meta.get("sample_index"), motion.meta.get("num_samples")
+    if isinstance(index, int) and isinstance(count, int) and count > 1:
+        return index, count
+    return None
+
+
 def describe(motion: Motion) -> dict[str, str]:
     """Plain-string metadata written beside the motion in every format ("" where unknown)."""
+    sample = sample_of(motion)
     return {
         "text": motion.text,
         "physics": physics_json(motion),
         "seed": "" if motion.seed is None else str(motion.seed),
+        "sample": "" if sample is None else f"{sample[0]} of {sample[1]}",
         "generator": generator_version(),
     }

@@ -15,6 +15,7 @@ up_axis             unicode ()       "Y"
 text                unicode ()       the prompt ("" when unknown)
 physics             unicode ()       JSON text: gravity, wind, alpha where known ("{}" when none is)
 seed                int64 (0,)/(1,)  the sampling seed; empty when unknown
+sample              int64 (0,)/(2,)  (index, count) when sampled with others under one seed; else empty
 generator_version   unicode ()       "simdiff <version>"
 ==================  ===============  ==========================================================================
 
@@ -33,7 +34,7 @@ import numpy as np
 
 from exporters.amass import LAYOUT_BETAS, Layout, amass_parameters
 from exporters.atomic import atomic_path, check_output_path
-from exporters.motion_input import check_choice, check_motion, describe
+from exporters.motion_input import check_choice, check_motion, describe, sample_of
 from exporters.resample import resample_motion
 from exporters.rig import NAMINGS, Naming, reference_rotations, build_rig
 from simdiff import Motion
@@ -50,6 +51,7 @@ def npz_arrays(motion: Motion, *, layout: Layout = "smpl", names: Naming = "smpl
     root = np.asarray(motion.root if motion.root is not None else motion.joints[:, 0], dtype=np.float32)
     meta = describe(motion)
     seed = np.array([] if motion.seed is None else [motion.seed], dtype=np.int64)
+    sample = np.array(sample_of(motion) or [], dtype=np.int64)
     arrays = {
         "joints": np.asarray(motion.joints, dtype=np.float32),
         "rotations": rotations.astype(np.float32),
@@ -61,6 +63,7 @@ def npz_arrays(motion: Motion, *, layout: Layout = "smpl", names: Naming = "smpl
         "text": np.array(meta["text"], dtype=np.str_),
         "physics": np.array(meta["physics"], dtype=np.str_),
         "seed": seed,
+        "sample": sample,
         "generator_version": np.array(meta["generator"], dtype=np.str_),
     }
     amass = amass_parameters(build_rig(motion, names=names), layout=layout, smpl_rest=smpl_rest)

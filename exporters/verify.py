@@ -130,7 +130,7 @@ def verify_bvh(path: str | Path, motion: Motion, *, scale: float = 1.0, fps: flo
 NPZ_KEYS: dict[str, tuple[str, tuple[Any, ...]]] = {
     "joints": ("f", ("T", 22, 3)), "rotations": ("f", ("T", 22, 4)), "root": ("f", ("T", 3)),
     "parents": ("i", (22,)), "joint_names": ("U", (22,)), "fps": ("f", ()), "up_axis": ("U", ()),
-    "text": ("U", ()), "physics": ("U", ()), "seed": ("i", None), "generator_version": ("U", ()),
+    "text": ("U", ()), "physics": ("U", ()), "seed": ("i", None), "sample": ("i", None), "generator_version": ("U", ()),
     "poses": ("f", ("T", None)), "trans": ("f", ("T", 3)), "root_orient": ("f", ("T", 3)),
     "pose_body": ("f", ("T", 63)), "betas": ("f", (None,)), "gender": ("U", ()), "mocap_framerate": ("f", ()),
     "mocap_frame_rate": ("f", ()), "surface_model_type": ("U", ()),

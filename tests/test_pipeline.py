@@ -72,10 +72,23 @@ def test_run_is_the_generator_plus_the_exporter_and_nothing_else(models, tmp_pat
     assert (tmp_path / "c" / "job.bvh").read_bytes() != (tmp_path / "b.bvh").read_bytes()  # gravity reaches it
 
 
-def test_several_samples_get_numbered_files(models, tmp_path):
-    result = pipeline.run(request(formats=["bvh"], num_samples=3, name="take"), tmp_path, models_dir=models)
-    assert sorted(o["path"] for o in result["outputs"]) == ["take_0.bvh", "take_1.bvh", "take_2.bvh"]
-    assert len({o["sha256"] for o in result["outputs"]}) == 3
+def test_several_samples_get_numbered_files_that_say_which_sample_they_are(models, tmp_path):
+    from pxr import Usd
+
+    result = pipeline.run(request(formats=["bvh", "npz", "usd"], num_samples=3, name="take"), tmp_path,
+                          models_dir=models)
+    assert sorted(o["path"] for o in result["outputs"] if o["format"] == "bvh") == ["take_0.bvh", "take_1.bvh",
+                                                                                   "take_2.bvh"]
+    assert len({o["sha256"] for o in result["outputs"]}) == 9
+    for k in range(3):  # one seed for all three: the index is what reproduces each
+        with np.load(tmp_path / f"take_{k}.npz") as npz:
+            assert list(npz["seed"]) == [0] and list(npz["sample"]) == [k, 3]
+        stage = Usd.Stage.Open(str(tmp_path / f"take_{k}.usda"))
+        custom = stage.GetRootLayer().customLayerData["simdiff"]
+        assert custom["seed"] == "0" and custom["sample"] == f"{k} of 3"
+    single = pipeline.run(request(formats=["npz"], name="one"), tmp_path / "one", models_dir=models)
+    with np.load(tmp_path / "one" / single["outputs"][0]["path"]) as npz:
+        assert npz["sample"].shape == (0,)
 
 
 def test_an_environment_past_the_trained_ranges_is_delivered_with_its_warnings(models, tmp_path):
