@@ -109,8 +109,8 @@ def write_result(out_dir: Path, result: Mapping[str, Any]) -> Path:
 
 
 def warm_up(model: str | None = None, models_dir: Path | None = None, *, load_model: bool = True) -> None:
-    """Import everything a job needs and (unless ``load_model=False``) load the model, so the first job does not
-    pay for it; the model cache keeps it warm.
+    """Import everything a job needs and (unless ``load_model=False``) load the model and its text encoder, so the
+    first job does not pay for them; the model cache keeps them warm.
 
     Call it once, from one thread, before jobs run on several: CPython can hand a thread that imports a package
     another thread is still importing a half-initialised module (seen here as an ImportError inside generate).
@@ -124,8 +124,8 @@ def warm_up(model: str | None = None, models_dir: Path | None = None, *, load_mo
     import simdiff.physics  # noqa: F401
     from simdiff import generation
 
-    if load_model:
-        generation.load_model(resolve_model(model, models_dir))
+    if load_model:  # and its text encoder, which loads on first use (5-8 s of the first job otherwise)
+        generation.load_model(resolve_model(model, models_dir)).text_encoder
 
 
 def resolve_model(model: str | None, models_dir: Path | None = None) -> str | Path | None:

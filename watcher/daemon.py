@@ -32,7 +32,7 @@ from simdiff.model_registry import offered_models
 from simdiff.pipeline import Progress, Request, write_result
 from watcher import claims
 from watcher.claims import MAX_ATTEMPTS, Claim, Token
-from watcher.layout import Layout, id_is_shortened, is_request_name, job_id_of
+from watcher.layout import REQUEST_SUFFIX, TEMP_SUFFIXES, Layout, id_is_shortened, is_request_name, job_id_of
 from watcher.mounts import network_fstype
 from watcher.schema import MAX_REQUEST_BYTES, ParseError, RequestError, parse_json, parse_request, validate
 
@@ -127,6 +127,7 @@ class Daemon:
         # name. The claim stays in processing/ and heartbeated and the dispatcher retries the move, so a passing
         # fault neither kills the daemon nor strands the job until a restart.
         self._deferred: dict[str, _Deferred] = {}
+        self._noted: set[str] = set()  # names in incoming/ that are not requests, logged once each
         # watchdog's inotify emitter holds an unmatched IN_MOVED_FROM for 0.5 s to pair it, and every later event
         # waits behind it; our own claim renames are such events, so right after one we list incoming/ ourselves.
         self._blind_until = 0.0
@@ -249,6 +250,8 @@ class Daemon:
                 self._scan_incoming()
             elif isinstance(hint, str) and is_request_name(hint):
                 self._pending.setdefault(hint, _Pending())
+            elif isinstance(hint, str):
+                self._note_ignored(hint)
             try:
                 hint = self._hints.get_nowait()
             except queue.Empty:
@@ -263,6 +266,18 @@ class Daemon:
         for name in names:
             if is_request_name(name):
                 self._pending.setdefault(name, _Pending())
+            else:
+                self._note_ignored(name)
+        self._noted &= set(names)
+
+    def _note_ignored(self, name: str) -> None:
+        """Say once why a visible file is left alone (a producer writing ``job.JSON`` would otherwise wait
+        forever); dotfiles and temporary names are a producer's own business and stay silent."""
+        if name in self._noted or name.startswith(".") or any(name.endswith(s) for s in TEMP_SUFFIXES):
+            return
+        self._noted.add(name)
+        hint = " (the suffix is lower-case .json)" if name.lower().endswith(REQUEST_SUFFIX) else ""
+        log.warning("incoming/%s is left alone: requests are files named <id>%s%s", name, REQUEST_SUFFIX, hint)
 
     def _evaluate_pending(self) -> None:
         now = time.monotonic()

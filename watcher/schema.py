@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import functools
 import json
+import math
 import re
 from importlib import resources
 from typing import Any, Mapping
@@ -26,6 +27,9 @@ MAX_REQUEST_BYTES = 64 * 1024
 # \Z, not $: Python's $ also matches before a final newline, so the schema's own pattern lets "shot\n" through
 # (ECMA validators do not); validate() re-checks names with this.
 NAME_RE = re.compile(r"(?!\.)(?!.*\.\.)[A-Za-z0-9._-]{1,64}\Z")
+#: Control characters other than tab, line feed and carriage return: a NUL cuts a USD string short.
+_CONTROL = re.compile(r"[\x00-\x08\x0b\x0c\x0e-\x1f\x7f]")
+
 
 
 class RequestError(ConfigError):
@@ -79,7 +83,8 @@ def _unique_keys(pairs: list[tuple[str, Any]]) -> dict[str, Any]:
 def parse_json(data: bytes) -> Any:
     """Strict JSON from request bytes, or ``ParseError`` saying why not."""
     if len(data) > MAX_REQUEST_BYTES:
-        raise ParseError(f"request is {len(data)} bytes; at most {MAX_REQUEST_BYTES} are accepted")
+        raise ParseError(f"request has more than {MAX_REQUEST_BYTES} bytes (a request is a few hundred); "
+                         "is this the right file?")
     if not data.strip():
         raise ParseError("request file is empty")
     try:
@@ -111,6 +116,10 @@ def _message(error: jsonschema.ValidationError) -> str:
         return f"{error.message}; allowed fields: {allowed}"
     if error.validator == "pattern" and error.path and error.path[-1] in ("name", "model"):
         return _name_message(error.instance, error.path[-1])
+    if list(error.path) == ["prompt"] and error.validator in ("pattern", "minLength"):
+        return "the prompt is blank: say what the person does"
+    if list(error.path) == ["prompt"] and error.validator == "maxLength":
+        return f"the prompt has {len(error.instance)} characters; at most {error.validator_value} are accepted"
     if error.validator == "pattern" and list(error.path) == ["sampler"]:
         return f"{error.instance!r} is not a sampler: expected ddim50, ddpm1000, ddim:<spec> or ddpm:<spec> (spec: step counts like 25 or 10,10,5)"
     return error.message
@@ -129,6 +138,16 @@ def validate(obj: Any, models: Mapping[str, Any] | None = None) -> list[dict[str
         value = obj.get(key)
         if isinstance(value, str) and not NAME_RE.match(value) and not any(e["path"] == f"$.{key}" for e in errors):
             errors.append({"path": f"$.{key}", "message": _name_message(value, key)})
+    prompt = obj.get("prompt")
+    if isinstance(prompt, str) and (bad := _CONTROL.search(prompt)):
+        errors.append({"path": "$.prompt", "message": f"the prompt holds the control character U+{ord(bad.group()):04X} "
+                       f"at position {bad.start()}; only printable text (tabs and line breaks too) is accepted"})
+    # NaN passes every range check (its comparisons are all false); JSON refuses it, a CLI flag or an API caller not
+    wind = obj.get("wind") if isinstance(obj.get("wind"), (list, tuple)) else []
+    numbers = [(f"$.{k}", obj.get(k)) for k in ("gravity", "alpha", "seconds", "guidance")]
+    for path, value in numbers + [(f"$.wind[{i}]", w) for i, w in enumerate(wind)]:
+        if isinstance(value, float) and math.isnan(value):
+            errors.append({"path": path, "message": "nan is not a number"})
     if obj.get("export_simulated") and obj.get("verify") is False:
         errors.append({"path": "$.export_simulated", "message": "export_simulated needs verify: true"})
     model = obj.get("model")

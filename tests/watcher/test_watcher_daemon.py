@@ -132,16 +132,23 @@ def test_periodic_rescan_finds_what_events_missed(run_daemon):
     wait_for(lambda: done(d.root, "missed"), 10, "the job found by the periodic rescan")
 
 
-def test_dotfiles_temp_names_and_other_files_are_left_alone(run_daemon):
+def test_dotfiles_temp_names_and_other_files_are_left_alone(run_daemon, caplog):
     d = run_daemon(settle=0.5)
-    names = [".hidden.json", "partial.json.tmp", "copy.json.part", "notes.txt", ".x.json.tmp"]
-    for name in names:
-        (d.root / "incoming" / name).write_text('{"prompt": "walk"}')
-    drop(d.root, "real.json", {"prompt": "walk", "frames": 20})
-    wait_for(lambda: done(d.root, "real"), 10, "the real job")
-    time.sleep(1.0)
-    assert listing(d.root / "incoming") == sorted(names)
+    names = [".hidden.json", "partial.json.tmp", "copy.json.part", "notes.txt", ".x.json.tmp", "shot.JSON"]
+    with caplog.at_level("WARNING", logger="simdiff.watch"):
+        for name in names:
+            (d.root / "incoming" / name).write_text('{"prompt": "walk"}')
+        (d.root / "incoming" / "sub").mkdir()
+        drop(d.root, "real.json", {"prompt": "walk", "frames": 20})
+        wait_for(lambda: done(d.root, "real"), 10, "the real job")
+        time.sleep(1.0)
+        d.daemon._scan_incoming()  # a rescan says nothing new
+    assert listing(d.root / "incoming") == sorted([*names, "sub"])
     assert listing(d.root / "failed") == []
+    said = [r.getMessage() for r in caplog.records if "is left alone" in r.getMessage()]
+    # what a producer may have meant as a request is named once each; dotfiles and temporary names stay silent
+    assert sorted(m.split()[0] for m in said) == ["incoming/notes.txt", "incoming/shot.JSON", "incoming/sub"]
+    assert "lower-case .json" in next(m for m in said if "shot.JSON" in m)
 
 
 def test_symlinks_fifos_and_folders_are_refused_and_never_followed(run_daemon, tmp_path: Path):

@@ -90,6 +90,24 @@ def test_absurd_values_are_refused(obj, path):
     assert path in [e["path"] for e in errors_of(obj)]
 
 
+@pytest.mark.parametrize("obj, message", [
+    ({"prompt": "   \n"}, "the prompt is blank: say what the person does"),
+    ({"prompt": ""}, "the prompt is blank: say what the person does"),
+    ({"prompt": "x" * 612}, "the prompt has 612 characters; at most 500 are accepted"),
+    ({"prompt": "a person\x00jumps"}, "control character U+0000 at position 8"),
+    ({"prompt": "walk", "gravity": float("nan")}, "nan is not a number"),  # a CLI flag; JSON refuses NaN
+    ({"prompt": "walk", "seconds": 0.01}, "0.01 is less than the minimum of 0.1"),
+])
+def test_errors_a_producer_can_act_on(obj, message):
+    errors = schema.validate(obj)
+    assert any(message in e["message"] for e in errors), errors
+    assert "\\S" not in str(errors)  # never the schema's regex
+
+
+def test_tabs_and_line_breaks_are_text_not_control_characters():
+    assert schema.validate({"prompt": "a person jumps,\tthen\r\nwaves"}) == []
+
+
 @pytest.mark.parametrize("data, why", [
     (b"", "empty"),
     (b"   \n", "empty"),
@@ -100,7 +118,7 @@ def test_absurd_values_are_refused(obj, path):
     (b'{"prompt": "a", "prompt": "b"}', "duplicate key"),
     (b"[" * 30000 + b"]" * 30000, "nested too deeply"),
     (b'{"prompt": "a", "seed": ' + b"9" * 10000 + b"}", "not valid JSON"),
-    (b'{"prompt": "' + b"x" * 70000 + b'"}', "bytes"),
+    (b'{"prompt": "' + b"x" * 70000 + b'"}', "more than 65536 bytes"),
 ])
 def test_unparseable_and_hostile_bytes_are_parse_errors(data, why):
     with pytest.raises(ParseError) as info:
