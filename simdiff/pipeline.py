@@ -274,12 +274,19 @@ def _plain_metrics(metrics: Mapping[str, Any]) -> dict[str, Any]:
 
 def _verification_summary(samples: Sequence[Mapping[str, Any]]) -> dict[str, Any]:
     reports = [s["verification"] for s in samples]
-    return {
-        "success": all(bool(r.get("success")) for r in reports),
-        "tracked": all(bool(r.get("tracked")) for r in reports),
-        "success_rate": float(np.mean([bool(r.get("success")) for r in reports])),
-        "tracked_rate": float(np.mean([bool(r.get("tracked")) for r in reports])),
-    }
+    success = [bool(r.get("success")) for r in reports]
+    tracked = [bool(r.get("tracked")) for r in reports]
+    n = len(reports)
+    # The two verdicts answer different questions; a reader seeing "tracked" beside a 2 m error needs both said.
+    summary = (f"{sum(tracked)} of {n} performed in MuJoCo without a fall, the pose within 0.5 m of the motion's "
+               f"relative to the pelvis (tracked); {sum(success)} of {n} also kept every joint within 0.5 m of the "
+               "motion's own path (success)")
+    if sum(success) < sum(tracked):
+        summary += (". Where only the pose was kept, the body went elsewhere (each sample's reason says from when): "
+                    "under wind or a weaker gravity that is the environment at work, on Earth in still air a drift "
+                    "of the controller")
+    return {"success": all(success), "tracked": all(tracked), "success_rate": float(np.mean(success)),
+            "tracked_rate": float(np.mean(tracked)), "summary": summary}
 
 
 def _bvh_error_mm(motion: Any) -> float:

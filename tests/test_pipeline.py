@@ -151,6 +151,12 @@ def test_export_cli_from_flags_and_refusing_to_overwrite(models, tmp_path, capsy
     assert export_cli.main([]) == 2
 
 
+def test_export_cli_names_prompts_without_ascii_words_apart():
+    assert export_cli._slug("A person jumps!") == "a-person-jumps"
+    ids = {export_cli._slug(p) for p in ("人がジャンプする", "人が歩く", "человек прыгает")}
+    assert len(ids) == 3 and all(i.startswith("request-") and len(i) == 16 for i in ids)
+
+
 def test_every_format_is_written_and_reads_back(models, tmp_path):
     req = request(formats=["usd", "usdc", "usdz", "bvh", "npz", "preview"], name="all", fps=30, up_axis="Z")
     result = pipeline.run(req, tmp_path, models_dir=models)
@@ -208,6 +214,9 @@ def test_verification_replays_real_mocap_in_mujoco_and_exports_the_simulation(tm
     report = result["samples"][0]["verification"]
     assert report["simulated"] and report["environment"]["gravity"] == -1.62 and "joints" not in report
     assert result["verification"]["success"] == report["success"] and isinstance(report["tracked"], bool)
+    summary = result["verification"]["summary"]
+    assert summary.startswith(f"{int(report['tracked'])} of 1 performed in MuJoCo without a fall")
+    assert f"{int(report['success'])} of 1 also kept every joint within 0.5 m" in summary
     assert set(result["metrics"]) == {"penetration", "floating", "sliding", "skating_ratio"}
     assert result["samples"][0]["simulated_metrics"] is not None
     with np.load(tmp_path / "walk_sim.npz") as sim, np.load(tmp_path / "walk.npz") as ref:

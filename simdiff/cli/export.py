@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
+import hashlib
 import json
 import logging
 import os
@@ -81,7 +82,10 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def _slug(text: str) -> str:
-    return re.sub(r"[^A-Za-z0-9]+", "-", text).strip("-").lower()[:48] or "request"
+    """A job id from a prompt: its ASCII words, or for a prompt with none (non-Latin script) "request-" and a digest
+    of it, so that two such prompts do not collide on one id."""
+    slug = re.sub(r"[^A-Za-z0-9]+", "-", text).strip("-").lower()[:48]
+    return slug or f"request-{hashlib.sha256(text.encode('utf-8')).hexdigest()[:8]}"
 
 
 def collect(inputs: Sequence[Path]) -> list[Job]:
