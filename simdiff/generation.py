@@ -46,6 +46,7 @@ class LoadedModel:
     text_encoder_path: str | None = None
     tokenizer_path: str | None = None
     _text_encoder: Any = dataclasses.field(default=None, repr=False)
+    _caption_index: Any = dataclasses.field(default=False, repr=False)  # False: not looked for yet
     _lock: threading.Lock = dataclasses.field(default_factory=threading.Lock, repr=False)
 
     @property
@@ -74,6 +75,27 @@ class LoadedModel:
                 self._text_encoder = load_text_encoder(self.checkpoint.text_encoder, self.text_encoder_path,
                                                        self.tokenizer_path)
             return self._text_encoder
+
+
+    @property
+    def caption_index(self):
+        """The training captions beside the checkpoint (or beside its backbone, for an adapter-only file) as a
+        :class:`simdiff.prompt_coverage.CaptionIndex`, or None when there are none for this text encoder."""
+        from simdiff.prompt_coverage import CAPTIONS_FILE, CaptionIndex
+
+        with self._lock:
+            if self._caption_index is False:
+                folders = [Path(self.checkpoint.path).parent]
+                if self.checkpoint.backbone_path is not None:
+                    folders.append(Path(self.checkpoint.backbone_path).parent)
+                found = next((f / CAPTIONS_FILE for f in folders if (f / CAPTIONS_FILE).is_file()), None)
+                index = None if found is None else CaptionIndex.load(found)
+                if index is not None and index.text_encoder != self.checkpoint.text_encoder:
+                    log.warning("%s: %s embeds captions with %s, the model encodes prompts with %s; not used",
+                                self.name, found, index.text_encoder, self.checkpoint.text_encoder)
+                    index = None
+                self._caption_index = index
+            return self._caption_index
 
 
 def _resolve(name_or_path: str | os.PathLike | None) -> tuple[str, Path]:
@@ -234,9 +256,15 @@ def generate(prompt: str, gravity: float = -9.81, wind: Sequence[float] = (0.0, 
         log.warning("%r: %s", prompt, text)
 
     from simdiff.model.simdiff_model import CFGDenoiser
+    from simdiff.prompt_coverage import coverage_warning
 
     net = ckpt.model
-    text = loaded.text_encoder.encode([prompt]).repeat(num_samples, 1)
+    text = loaded.text_encoder.encode([prompt])
+    index = loaded.caption_index
+    if index is not None and (unknown := coverage_warning(prompt, text[0].float().numpy(), index, loaded.name)):
+        log.warning("%r: %s", prompt, unknown)
+        warnings.append(unknown)
+    text = text.repeat(num_samples, 1)
     phi = None
     if loaded.has_adapters:
         if net.adapter_config.sim_encoder == "continuous":

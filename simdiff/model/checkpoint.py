@@ -233,6 +233,7 @@ class Checkpoint:
     path: Path
     kind: str
     meta: Mapping[str, Any]
+    backbone_path: Path | None = None  # the backbone file an adapter-only checkpoint was loaded on
 
     @property
     def text_encoder(self) -> str:
@@ -343,6 +344,7 @@ def load_checkpoint(path: str | os.PathLike, *, backbone_path: str | os.PathLike
     std = raw["std"].numpy() if "std" in raw else None
     model = SimDiffModel(config.backbone, config.adapters)
     state = raw.get("state_dict")
+    base_path = None
     if raw["kind"] == "full":
         _load_checked(model, state, str(path))
     else:
@@ -359,7 +361,8 @@ def load_checkpoint(path: str | os.PathLike, *, backbone_path: str | os.PathLike
         _load_checked(model.adapters, adapters, str(path))  # type: ignore[arg-type]
         if mean is None and base.mean is not None:
             mean, std = base.mean, base.std
-    ckpt = Checkpoint(model.eval(), config, mean, std, path, raw["kind"], meta)
+        base_path = base.path
+    ckpt = Checkpoint(model.eval(), config, mean, std, path, raw["kind"], meta, base_path)
     _check_encoder(ckpt, text_encoder)
     return ckpt
 
