@@ -43,6 +43,8 @@ _RESCAN = object()  # hint: list incoming/ again (events were lost)
 #: How long watchdog's inotify emitter may hold events behind a rename out of the watched folder (+ margin).
 INOTIFY_MOVE_HOLD_S = 0.6
 _STOP = object()
+#: Seconds before a request whose claim the filesystem refused (processing/ not writable) is tried again.
+CLAIM_RETRY_S = 5.0
 
 
 @dataclasses.dataclass(frozen=True)
@@ -143,9 +145,11 @@ class Daemon:
                    for i in range(s.workers)]
         for w in workers:
             w.start()
-        self._scan_claims()  # at once: claims of this host whose process is gone
+        try:
+            self._scan_claims()  # at once: claims of this host whose process is gone
+        except OSError:  # the dispatcher's own scans retry it
+            log.exception("cannot list processing/ at start-up")
         observer = self._start_observer()
-        self._scan_incoming()
         try:
             self._dispatch_loop()
         finally:
@@ -213,7 +217,7 @@ class Daemon:
         beat_every = max(0.2, min(s.stale / 6, 5.0))
         claims_every = max(0.2, min(s.stale / 3, s.rescan))
         now = time.monotonic()
-        due = {"beat": now + beat_every, "claims": now + claims_every, "rescan": now + s.rescan}
+        due = {"beat": now + beat_every, "claims": now + claims_every, "rescan": now}  # incoming/ at once
         every = {"beat": beat_every, "claims": claims_every, "rescan": s.rescan}
         while not self._stopping.is_set():
             try:
@@ -337,8 +341,11 @@ class Daemon:
         except OSError as exc:  # processing/ refused the rename: the file stays in incoming/, tried again later
             if holds_worker:
                 self._free.release()
-            self._pending[name] = _Pending()
-            log.error("%s: cannot claim it (%s); it stays in incoming/", job_id, exc)
+            pending = self._pending.get(name) or _Pending()
+            # looked at again once it has been "stable" for CLAIM_RETRY_S more (not twice a second, logging each)
+            self._pending[name] = dataclasses.replace(pending, since=time.monotonic() + CLAIM_RETRY_S)
+            log.error("%s: cannot claim it (%s); it stays in incoming/, tried again in %gs", job_id, exc,
+                      CLAIM_RETRY_S)
             return
         if claim is None:
             if holds_worker:

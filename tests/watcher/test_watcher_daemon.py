@@ -381,3 +381,16 @@ def test_a_shutdown_stops_a_running_verification_and_requeues_the_job(run_daemon
     assert time.monotonic() - start < 4
     assert listing(d.root / "incoming") == ["hop.json"] and listing(d.root / "processing") == []
     assert listing(d.root / "done") == []
+
+
+def test_a_refused_claim_leaves_the_request_in_incoming_until_processing_takes_it(run_daemon, monkeypatch):
+    import watcher.daemon as daemon_module
+
+    monkeypatch.setattr(daemon_module, "CLAIM_RETRY_S", 0.5)
+    d = run_daemon()
+    aside = _block(d.root / "processing")
+    drop(d.root, "walk.json", {"prompt": "walk"})
+    time.sleep(2.0)  # claims refused, and retried
+    assert d.thread.is_alive() and listing(d.root / "incoming") == ["walk.json"]
+    _unblock(d.root / "processing", aside)
+    wait_for(lambda: done(d.root, "walk"), 30, "walk to be done once processing/ takes claims again")
