@@ -80,6 +80,29 @@ def test_usd_in_blender(walk, tmp_path):
     assert np.all(bounds[:, 1, 2] > heads[:, 15, 2])  # and above the head joint
 
 
+def test_the_mannequin_stands_on_the_floor_in_blender(tmp_path):
+    """A real HumanML3D clip in Blender: the deformed body's lowest point is where UsdSkel puts it (pxr's skinning
+    of the same file, to 1 mm) and on the floor, the clip's lowest joint, in 9 of 10 frames to 1 cm (the round
+    capsules about the foot bones sank it 45-53 mm below)."""
+    from pxr import Usd
+
+    from simdiff import Motion
+    from tests.conftest import shared_path
+    from tests.exporters.test_usd_export import skinned_points
+
+    joints = np.load(shared_path("humanml3d", "new_joints", "012314.npy")).astype(np.float32)
+    path = write_usd(Motion(joints), tmp_path / "clip.usdc")
+    report = run_blender("usd", path, tmp_path, fps=20)
+    heads = bone_heads(report)
+    assert np.abs(heads - to_blender(joints.astype(np.float64))).max() <= TOLERANCE_M
+    lowest_vertex = np.array(report["mesh_bounds"])[:, 0, 0, 2]  # Blender's Z is our Y
+    stage = Usd.Stage.Open(str(path))
+    by_pxr = np.array([skinned_points(stage, Usd.TimeCode(f))[:, 1].min() for f in range(len(joints))])
+    assert np.abs(lowest_vertex - by_pxr).max() < 1e-3
+    below_floor = heads[..., 2].min() - lowest_vertex  # the floor: the clip's lowest joint
+    assert np.percentile(below_floor, 90) < 0.01 and np.median(below_floor) < 0.005, below_floor
+
+
 @pytest.mark.parametrize("options", [{"units": "cm"}, {"up_axis": "Z"}, {"fps": 30, "format": ".usdc"}])
 def test_usd_options_in_blender(walk, tmp_path, options):
     options = dict(options)
