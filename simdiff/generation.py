@@ -76,7 +76,6 @@ class LoadedModel:
                                                        self.tokenizer_path)
             return self._text_encoder
 
-
     @property
     def caption_index(self):
         """The training captions beside the checkpoint (or beside its backbone, for an adapter-only file) as a

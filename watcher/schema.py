@@ -31,7 +31,6 @@ NAME_RE = re.compile(r"(?!\.)(?!.*\.\.)[A-Za-z0-9._-]{1,64}\Z")
 _CONTROL = re.compile(r"[\x00-\x08\x0b\x0c\x0e-\x1f\x7f]")
 
 
-
 class RequestError(ConfigError):
     """A request file that cannot be run. ``errors`` lists ``{"path", "message"}`` for each problem found."""
 
@@ -140,8 +139,9 @@ def validate(obj: Any, models: Mapping[str, Any] | None = None) -> list[dict[str
             errors.append({"path": f"$.{key}", "message": _name_message(value, key)})
     prompt = obj.get("prompt")
     if isinstance(prompt, str) and (bad := _CONTROL.search(prompt)):
-        errors.append({"path": "$.prompt", "message": f"the prompt holds the control character U+{ord(bad.group()):04X} "
-                       f"at position {bad.start()}; only printable text (tabs and line breaks too) is accepted"})
+        errors.append({"path": "$.prompt", "message": f"the prompt holds the control character "
+                       f"U+{ord(bad.group()):04X} at position {bad.start()}; only printable text (tabs and line "
+                       "breaks too) is accepted"})
     # NaN passes every range check (its comparisons are all false); JSON refuses it, a CLI flag or an API caller not
     wind = obj.get("wind") if isinstance(obj.get("wind"), (list, tuple)) else []
     numbers = [(f"$.{k}", obj.get(k)) for k in ("gravity", "alpha", "seconds", "guidance")]
