@@ -32,7 +32,8 @@ from simdiff.model_registry import offered_models
 from simdiff.pipeline import Progress, Request, write_result
 from watcher import claims
 from watcher.claims import MAX_ATTEMPTS, Claim, Token
-from watcher.layout import REQUEST_SUFFIX, TEMP_SUFFIXES, Layout, id_is_shortened, is_request_name, job_id_of
+from watcher.layout import (REQUEST_SUFFIX, Layout, id_is_shortened, is_private_name, is_request_name,
+                            job_id_of)
 from watcher.mounts import network_fstype
 from watcher.schema import MAX_REQUEST_BYTES, ParseError, RequestError, parse_json, parse_request, validate
 
@@ -277,7 +278,7 @@ class Daemon:
     def _note_ignored(self, name: str) -> None:
         """Say once why a visible file is left alone (a producer writing ``job.JSON`` would otherwise wait
         forever); dotfiles and temporary names are a producer's own business and stay silent."""
-        if name in self._noted or name.startswith(".") or any(name.endswith(s) for s in TEMP_SUFFIXES):
+        if name in self._noted or is_private_name(name):
             return
         self._noted.add(name)
         hint = " (the suffix is lower-case .json)" if name.lower().endswith(REQUEST_SUFFIX) else ""

@@ -61,11 +61,14 @@ class Layout:
         return self.failed / f"{job_id}.error.json"
 
 
+def is_private_name(name: str) -> bool:
+    """True for a dotfile or a temporary name: a producer's own business while it writes, never a request."""
+    return name.startswith(".") or any(name.endswith(s) for s in TEMP_SUFFIXES)
+
+
 def is_request_name(name: str) -> bool:
     """True for ``<id>.json``; False for dotfiles, temporary names and anything else a producer may leave."""
-    if name.startswith(".") or not name.endswith(REQUEST_SUFFIX) or name == REQUEST_SUFFIX:
-        return False
-    return not any(name.endswith(s) for s in TEMP_SUFFIXES)
+    return name.endswith(REQUEST_SUFFIX) and name != REQUEST_SUFFIX and not is_private_name(name)
 
 
 def job_id_of(name: str) -> str:
