@@ -98,8 +98,15 @@ def fit_floor(joints: np.ndarray, fps: float = FPS) -> Floor:
         if keep.sum() < 6 or keep.all():
             break
         pts = pts[keep]
-    spread = np.ptp(pts[:, [0, 2]], axis=0).max()
-    if np.hypot(coef[0], coef[1]) < MIN_SLOPE or spread < MIN_SLOPE_SPAN:
+    # A slope is only measured along an axis the footholds span: a walk along Z that stays within 0.2 m of one
+    # line cannot tell a lateral slope from a foot set down a few millimetres lower (12_01: "3.5%" across 0.18 m).
+    spans = np.ptp(pts[:, [0, 2]], axis=0)
+    if (spans < MIN_SLOPE_SPAN).any() and not (spans < MIN_SLOPE_SPAN).all():
+        axis = 0 if spans[0] >= MIN_SLOPE_SPAN else 1
+        design = np.column_stack([pts[:, 2 * axis], np.ones(len(pts))])
+        (slope, height), *_ = np.linalg.lstsq(design, pts[:, 1], rcond=None)
+        coef = np.array([slope, 0.0, height] if axis == 0 else [0.0, slope, height])
+    if np.hypot(coef[0], coef[1]) < MIN_SLOPE or spans.max() < MIN_SLOPE_SPAN:
         coef = np.array([0.0, 0.0, np.median(pts[:, 1])])
     # Least squares through the still, low foot joints: soles sit on this floor on average.
     return Floor(float(coef[0]), float(coef[1]), float(coef[2]))

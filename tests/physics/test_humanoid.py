@@ -55,6 +55,25 @@ def test_glitch_frame_trimmed_and_floor_slope_found():
     np.testing.assert_allclose(fit.unflatten(fit.flatten(tilted)), tilted, atol=1e-12)
 
 
+def test_floor_slope_only_along_the_span_of_the_footholds():
+    # cmu_12_01 walks 4 m along Z within 0.18 m in X: a 6 mm height difference across its steps once read as a
+    # 3.5% lateral slope. Now no X slope is fitted, while the walk's own Z slope (level: under 1%) is as before.
+    walk = _clip("cmu_12_01")
+    a, b = valid_span(walk)
+    floor = fit_floor(walk[a:b])
+    assert floor.slope_x == 0.0 and floor.slope_z == 0.0
+    # A real slope along the walk is still found, and a lateral tilt of the same clip is not taken for one.
+    def tilted(slope: float, axis: int) -> np.ndarray:
+        out = walk[a:b].copy()
+        out[..., 1] += slope * out[..., axis]
+        return out
+
+    steep, steeper = fit_floor(tilted(0.03, 2)), fit_floor(tilted(0.05, 2))
+    assert steeper.slope_z - steep.slope_z == pytest.approx(0.02, abs=0.002)
+    assert steep.slope_x == steeper.slope_x == 0.0
+    assert fit_floor(tilted(0.05, 0)).slope_x == 0.0
+
+
 @pytest.mark.parametrize("name, limit_mm", [("cmu_02_01", 6.0), ("deepmimic_jump", 8.0)])
 def test_ik_reaches_the_clip_joints(name, limit_mm):
     clip = _clip(name)
