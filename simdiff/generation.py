@@ -231,12 +231,13 @@ def generate(prompt: str, gravity: float = -9.81, wind: Sequence[float] = (0.0, 
     from simdiff.diffusion.sampling import resolve_precision
     from simdiff.model.config import check_alpha, check_guidance
     from simdiff.motion import features_to_joints
+    from simdiff.seeds import check_seed
     from simdiff.text import check_prompt
 
     prompt = check_prompt(prompt)
     g, w = _check_physics(gravity, wind)
     frames = seconds_to_frames(seconds)
-    seed = _check_count(seed, "seed", 0)
+    seed = check_seed(seed)
     num_samples = _check_count(num_samples, "num_samples", 1)
     if guidance is not None:
         guidance = check_guidance(guidance)

@@ -38,3 +38,14 @@ def wind_pair(text: str) -> tuple[float, float]:
     except ValueError:
         pass
     raise argparse.ArgumentTypeError(f"expected two numbers WX,WY, got {text!r}")
+
+
+def seed_value(text: str) -> int:
+    """An argparse type for --seed: an integer in [0, simdiff.seeds.MAX_SEED]."""
+    from simdiff.errors import ConfigError
+    from simdiff.seeds import MAX_SEED, check_seed
+
+    try:
+        return check_seed(int(text))
+    except (ValueError, ConfigError):
+        raise argparse.ArgumentTypeError(f"expected an integer from 0 to {MAX_SEED}, got {text!r}") from None

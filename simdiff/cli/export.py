@@ -20,7 +20,7 @@ from pathlib import Path
 from typing import Any, Sequence
 
 from simdiff.atomic_file import write_bytes_atomic
-from simdiff.cli.arguments import attach_negative_values, wind_pair
+from simdiff.cli.arguments import attach_negative_values, seed_value, wind_pair
 
 EPILOG = """\
 examples:
@@ -65,7 +65,7 @@ def build_parser() -> argparse.ArgumentParser:
                         "(default 0,0)")
     g.add_argument("--alpha", type=float, help="Motion Adapter scale (default: the model's)")
     g.add_argument("--seconds", type=float, help="length, at most 9.8 (default 6)")
-    g.add_argument("--seed", type=int)
+    g.add_argument("--seed", type=seed_value)
     g.add_argument("--num-samples", type=int, dest="num_samples")
     g.add_argument("--sampler", help="ddim50, ddpm1000, ddim:<spec> or ddpm:<spec>")
     g.add_argument("--formats", type=lambda s: [f.strip() for f in s.split(",") if f.strip()],

@@ -48,7 +48,8 @@ from simdiff.physics.humanoid import BodyMeasure, build_humanoid
 from simdiff.physics.retarget import STANCE_HEIGHT, fit_floor, retarget, stance_flags, valid_span
 from simdiff.physics.retime import retime_flights as _retime_flights
 from simdiff.physics.wind import wind_vector
-from simdiff.skeleton import FPS, NUM_JOINTS, TEMPLATE_BONE_LENGTHS, bone_lengths
+from simdiff.seeds import check_seed
+from simdiff.skeleton import FPS, JOINT_NAMES, NUM_JOINTS, TEMPLATE_BONE_LENGTHS, bone_lengths
 
 log = logging.getLogger(__name__)
 
@@ -120,8 +121,13 @@ def check_motion(joints: Any, fps: float = FPS) -> np.ndarray:
     bad = np.flatnonzero((ratio < BONE_RATIO[0]) | (ratio > BONE_RATIO[1]))
     if bad.size:
         i = int(bad[0]) + 1
-        raise InvalidMotionError(f"joints: impossible bone length for joint {i}: median {median[i - 1]:.3f} m is "
-                                 f"{ratio[i - 1]:.2f}x the template's (expected {BONE_RATIO[0]}-{BONE_RATIO[1]}x)")
+        overall = float(np.median(ratio))
+        units = next((f" (the whole skeleton is {overall:.0f}x the template's: joints are taken in metres; were these "
+                      f"{name}?)" for name, scale in (("centimetres", 100.0), ("millimetres", 1000.0), ("inches", 39.37))
+                      if 0.6 < overall / scale < 1.6), "")
+        raise InvalidMotionError(f"joints: impossible bone length for joint {JOINT_NAMES[i]} ({i}): median "
+                                 f"{median[i - 1]:.3f} m is {ratio[i - 1]:.2f}x the template's (expected "
+                                 f"{BONE_RATIO[0]}-{BONE_RATIO[1]}x){units}")
     wobble = (np.abs(lengths / np.maximum(median, 1e-9) - 1.0) > BONE_WOBBLE).mean(axis=0)
     if (wobble > 0.1).any():
         i = int(np.argmax(wobble)) + 1
@@ -270,6 +276,7 @@ def project(joints: Any, env: Environment | None = None, mode: str = "quality", 
 
 def _project(joints, env, mode, seed, stats, config, fps, window, overlap, retime_flights, progress) -> Projection:
     start = time.perf_counter()
+    seed = check_seed(seed)
     env = Environment() if env is None else env
     if not isinstance(env, Environment):
         raise InvalidEnvironmentError(f"env: expected a simdiff.physics.Environment, got {type(env).__name__}")
