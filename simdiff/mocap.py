@@ -18,7 +18,9 @@ from __future__ import annotations
 
 import json
 import logging
+import pickle
 import re
+import zipfile
 from pathlib import Path
 from typing import Any, Mapping, Union
 
@@ -201,6 +203,23 @@ def _up_axis(path: str, up_axis: str | None, joints: np.ndarray) -> str:
                            f"up_axis='y' or 'z'")
 
 
+def _array_up(path: str, up_axis: str | None, joints: np.ndarray) -> tuple[np.ndarray, str]:
+    """Joint arrays are documented Y-up; ``up_axis='z'`` converts one that is not. Left to the default, an array
+    whose ankle-to-neck direction points along +Z is refused rather than simulated lying on the floor."""
+    if up_axis is None:
+        try:
+            detected = _up_axis(path, None, joints)
+        except MocapFormatError:  # sideways or upside down on average: nothing to go on, take it as documented
+            detected = "y"
+        if detected == "z":
+            raise MocapFormatError(f"{path}: the body's ankle-to-neck direction points along +Z, so this array looks "
+                                   f"Z-up, but joint arrays are read as Y-up; pass up_axis='z' (simdiff-project "
+                                   f"--up-axis z) to convert it, or up_axis='y' if it really lies along Z")
+        return joints, "y"
+    up = _up_axis(path, up_axis, joints)
+    return (np.stack([joints[..., 0], joints[..., 2], -joints[..., 1]], -1) if up == "z" else joints), up
+
+
 def _sample_times(path: str, frames: int, fps: float, method: str) -> tuple[np.ndarray, np.ndarray]:
     """Source frame index and blend weight for each output frame at 20 fps."""
     if method not in RESAMPLE_METHODS:
@@ -300,10 +319,10 @@ def _npz_fields(path: str, data: Any) -> dict[str, Any]:
     return fields
 
 
-def _load_npz(path: str, resample: str, canonical: bool, source_fps: float | None) -> Motion:
+def _load_npz(path: str, resample: str, canonical: bool, source_fps: float | None, up_axis: str | None) -> Motion:
     try:
         data = np.load(path, allow_pickle=False)
-    except (OSError, ValueError) as exc:
+    except (OSError, ValueError, EOFError, zipfile.BadZipFile) as exc:
         raise MocapFormatError(f"{path}: cannot read NPZ: {exc}") from exc
     with data:
         if "joints" not in data.files:
@@ -315,8 +334,13 @@ def _load_npz(path: str, resample: str, canonical: bool, source_fps: float | Non
         fields = _npz_fields(path, data)
         if fps == FPS and "rotations" in data.files and "root" in data.files:
             fields["rotations"], fields["root"] = data["rotations"], data["root"]
+    joints, up = _array_up(path, up_axis, joints)
+    if up != "y":  # stored rig rotations are in the file's frame
+        fields.pop("rotations", None)
+        fields.pop("root", None)
     joints = _resample_positions(path, joints, fps, resample) if fps != FPS else joints
-    return _finish(path, joints, canonical, meta={"source": path, "format": "npz", "source_fps": fps}, **fields)
+    return _finish(path, joints, canonical, meta={"source": path, "format": "npz", "source_fps": fps, "up_axis": up},
+                   **fields)
 
 
 def load_mdm_results(path: str | Path) -> list[Motion]:
@@ -325,6 +349,8 @@ def load_mdm_results(path: str | Path) -> list[Motion]:
     try:
         raw = np.load(path, allow_pickle=True)
         results = raw.item() if raw.dtype == object and raw.ndim == 0 else None
+    except pickle.UnpicklingError as exc:
+        raise MocapFormatError(f"{path}: is neither a NumPy array file nor an MDM results.npy ({exc})") from exc
     except (OSError, ValueError, EOFError) as exc:
         raise MocapFormatError(f"{path}: cannot read MDM results: {exc}") from exc
     if not isinstance(results, dict) or "motion" not in results:
@@ -349,12 +375,15 @@ def load_motion(path: str | Path, *, resample: str = "interpolate", units: str |
 
     resample: "interpolate" (slerp/lerp at exact 1/20 s steps) or "stride" (HumanML3D's every int(fps/20)-th
     frame, for compatibility). units: BVH units, a name from UNIT_SCALES or metres per unit (default: detected).
-    up_axis: "y" or "z" for BVH (default: detected). name_map: a NAME_MAPS key or a mapping (default: the first
+    up_axis: "y" or "z" (BVH default: detected; joint arrays are read as Y-up, and one that looks Z-up is refused
+    unless up_axis is given). name_map: a NAME_MAPS key or a mapping (default: the first
     built-in map that fits). canonical: floor, origin and facing +Z (default: True for BVH, False otherwise).
     source_fps: the source frame rate where the file has none (.npy, default 20) or to override it.
     sample: which clip of an MDM results.npy.
     """
     path = str(path)
+    if Path(path).is_dir():
+        raise MocapFormatError(f"{path}: is a folder, not a motion file")
     if not Path(path).is_file():
         raise MocapFormatError(f"{path}: no such motion file")
     suffix = Path(path).suffix.lower()
@@ -363,10 +392,12 @@ def load_motion(path: str | Path, *, resample: str = "interpolate", units: str |
                          source_fps)
     canonical = bool(canonical)
     if suffix == ".npz":
-        return _load_npz(path, resample, canonical, source_fps)
+        return _load_npz(path, resample, canonical, source_fps, up_axis)
     if suffix == ".npy":
         try:
             arr = np.load(path, allow_pickle=False)
+        except EOFError as exc:
+            raise MocapFormatError(f"{path}: cannot read .npy: the file is empty or cut short ({exc})") from exc
         except ValueError as exc:
             if "allow_pickle" not in str(exc):
                 raise MocapFormatError(f"{path}: cannot read .npy: {exc}") from exc
@@ -377,8 +408,9 @@ def load_motion(path: str | Path, *, resample: str = "interpolate", units: str |
             return motion.replace(joints=canonicalize(motion.joints, retarget=False)) if canonical else motion
         except OSError as exc:
             raise MocapFormatError(f"{path}: cannot read .npy: {exc}") from exc
-        joints = _check_joint_array(path, arr, "the array")
+        joints, up = _array_up(path, up_axis, _check_joint_array(path, arr, "the array"))
         fps = float(source_fps or FPS)
         joints = _resample_positions(path, joints, fps, resample) if fps != FPS else joints
-        return _finish(path, joints, canonical, meta={"source": path, "format": "npy", "source_fps": fps})
+        return _finish(path, joints, canonical, meta={"source": path, "format": "npy", "source_fps": fps,
+                                                      "up_axis": up})
     raise MocapFormatError(f"{path}: unsupported motion file type {suffix!r}; expected .bvh, .npy or .npz")

@@ -286,6 +286,36 @@ def test_joints_npy_and_its_bad_forms(tmp_path):
         assert name in str(err.value)
 
 
+def test_joint_arrays_are_y_up_and_a_z_up_one_is_refused_or_converted(tmp_path):
+    joints = np.load(shared_path("mocap", "joints22", "deepmimic_jump_joints22.npy")).astype(np.float64)
+    z_up = np.stack([joints[..., 0], -joints[..., 2], joints[..., 1]], -1)  # lying on the floor if read as Y-up
+    np.save(tmp_path / "zup.npy", z_up)
+    np.savez(tmp_path / "zup.npz", joints=z_up, fps=20.0)
+    for name in ("zup.npy", "zup.npz"):
+        with pytest.raises(MocapFormatError, match="looks Z-up.*up_axis='z'") as err:
+            load_motion(tmp_path / name)
+        assert name in str(err.value)
+        converted = load_motion(tmp_path / name, up_axis="z")
+        np.testing.assert_allclose(converted.joints, joints, atol=1e-6)
+        assert converted.meta["up_axis"] == "z"
+        np.testing.assert_allclose(load_motion(tmp_path / name, up_axis="y").joints, z_up, atol=1e-6)  # as asked
+    # A cartwheel spends frames upside down and is still read as it is.
+    cartwheel = shared_path("mocap", "joints22", "deepmimic_cartwheel_joints22.npy")
+    assert load_motion(cartwheel).meta["up_axis"] == "y"
+
+
+def test_unreadable_arrays_and_folders_give_clear_errors(tmp_path):
+    (tmp_path / "empty.npy").write_bytes(b"")
+    (tmp_path / "walk.npy").write_text("HIERARCHY\nROOT Hips\n")  # a BVH with the wrong extension
+    (tmp_path / "broken.npz").write_bytes(b"PK\x03\x04 not really a zip")
+    (tmp_path / "takes.npy").mkdir()
+    for name, message in (("empty.npy", "empty or cut short"), ("walk.npy", "neither a NumPy array file"),
+                          ("broken.npz", "cannot read NPZ"), ("takes.npy", "is a folder")):
+        with pytest.raises(MocapFormatError, match=message) as err:
+            load_motion(tmp_path / name)
+        assert name in str(err.value)
+
+
 def test_our_npz_with_fps_and_metadata(tmp_path):
     joints = np.load(shared_path("mocap", "joints22", "cmu_02_01_joints22.npy"))[1:]
     at_40 = np.repeat(joints, 2, 0)[:-1]  # the same motion at 40 fps (every other frame duplicated)
