@@ -10,22 +10,32 @@ from __future__ import annotations
 import argparse
 import json
 import logging
+import math
 import sys
 from pathlib import Path
 from typing import Any, Sequence
 
-from simdiff.cli.arguments import attach_negative_values, wind_pair
+from simdiff.atomic_file import write_json_atomic
+from simdiff.cli.arguments import attach_negative_values, seed_value, wind_pair
 
 EPILOG = """\
 examples:
   simdiff-project walk.bvh --gravity -1.62 --out moon_walk          # the walk on the Moon
   simdiff-project jump.npy --wind 10,0 --mode fast --out gale       # a side wind of 10 N per body segment
-  simdiff-project results.npy --formats npz --seed 3 --out checked  # an MDM sample, NPZ only
+  simdiff-project take.npy --fps 60 --up-axis z --out checked       # a 60 fps Z-up joint array
+  simdiff-project results.npy --sample 2 --formats npz --out mdm    # clip 2 of an MDM results.npy, NPZ only
 
-Exit status: 0 when the projection succeeded (or --allow-failure), 1 when the body fell or lost the motion,
-2 for bad arguments or an unreadable file. The report is written either way.
+The outputs are at 20 fps, Y up, in metres, in the frame the motion was loaded in (a BVH is put on the floor,
+at the origin, facing +Z); report.json's "input" says what was read and how.
+
+Exit status: 0 when the body performed the motion: it succeeded (PHC criterion) on Earth in still air, or it
+tracked it (no fall, pose kept) under any other gravity or wind, where the global path is meant to change;
+1 when it did not (exit 0 anyway with --allow-failure); 2 for bad arguments, an unreadable file, or an output
+folder that already holds results (pass --overwrite). The report is written whenever a simulation ran.
 """
 FORMATS = ("npz", "bvh", "usd")
+#: Every file a run writes into --out; --overwrite removes them all first so none is left from an earlier run.
+OUTPUT_NAMES = ("simulated.npz", "simulated.bvh", "simulated.usda", "filmstrip.png", "report.json")
 
 
 def _formats(text: str) -> tuple[str, ...]:
@@ -34,6 +44,26 @@ def _formats(text: str) -> tuple[str, ...]:
     if bad:
         raise argparse.ArgumentTypeError(f"unknown format(s) {bad}; choose from {', '.join(FORMATS)}")
     return names
+
+
+def _units(text: str) -> str | float:
+    try:
+        return float(text)
+    except ValueError:
+        return text
+
+
+def _positive(text: str) -> float:
+    value = float(text)
+    if not value > 0 or value == float("inf"):
+        raise argparse.ArgumentTypeError(f"expected a positive frame rate, got {text!r}")
+    return value
+
+
+def _folder(text: str) -> Path:
+    if not text.strip():
+        raise argparse.ArgumentTypeError("expected a folder name, got an empty string")
+    return Path(text)
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -46,65 +76,121 @@ def build_parser() -> argparse.ArgumentParser:
                    help="wind in N per body segment along +X (left) and +Z (facing) of the clip (default 0,0)")
     p.add_argument("--friction", type=float, default=1.0, help="ground friction coefficient (default 1)")
     p.add_argument("--mode", choices=("quality", "fast"), default="quality")
-    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--seed", type=seed_value, default=0, help="controller seed, 0 to 4294967295 (default 0)")
     p.add_argument("--retime-flights", action="store_true",
                    help="under gravity weaker than Earth's, let each flight last as long as its take-off carries it")
+    src = p.add_argument_group("reading the motion file (simdiff.mocap.load_motion)")
+    src.add_argument("--fps", type=_positive, metavar="FPS",
+                     help="source frame rate of a joint array (.npy has none: default 20), or to override a file's")
+    src.add_argument("--up-axis", choices=("y", "z"),
+                     help="BVH: default detected; joint arrays: Y (one that looks Z-up is refused without this)")
+    src.add_argument("--units", type=_units, metavar="NAME|M",
+                     help="BVH units: a name (cm, m, mm, inch, ...) or metres per unit (default: from the body's size)")
+    src.add_argument("--sample", type=int, default=0, help="which clip of an MDM results.npy (default 0)")
     p.add_argument("--formats", type=_formats, default=FORMATS, help="comma list of npz,bvh,usd (default all)")
     p.add_argument("--stats-dir", type=Path, help="folder with Mean.npy/Std.npy for d_l2 (default: raw features)")
     p.add_argument("--no-filmstrip", action="store_true", help="skip filmstrip.png")
     p.add_argument("--allow-failure", action="store_true", help="exit 0 even when the projection failed")
-    p.add_argument("--out", type=Path, required=True, metavar="DIR")
+    p.add_argument("--out", type=_folder, required=True, metavar="DIR")
+    p.add_argument("--overwrite", action="store_true",
+                   help="replace the results of an earlier run in --out (all of them, so none is left stale)")
     return p
 
 
-def _load(path: Path):
-    """``simdiff.mocap.load_motion``; until that module lands, joints .npy files only."""
-    try:
-        from simdiff.mocap import load_motion
-    except ImportError:
-        import numpy as np
+def prepare_out(out: Path, overwrite: bool = False) -> None:
+    """Check ``out`` before any simulation: a folder (made if missing) with no earlier results, or with
+    ``overwrite`` those results removed. Raises ExportError naming the problem."""
+    from simdiff.errors import ExportError
 
-        from simdiff import Motion
-        from simdiff.errors import MocapFormatError
+    if not str(out).strip():
+        raise ExportError("--out: expected a folder name, got an empty string")
+    if out.exists() and not out.is_dir():
+        raise ExportError(f"--out {str(out)!r}: is a file, expected a folder")
+    earlier = [n for n in OUTPUT_NAMES if (out / n).exists() or (out / n).is_symlink()]
+    if earlier and not overwrite:
+        raise ExportError(f"--out {str(out)!r}: already holds {', '.join(earlier)} from an earlier run; pass "
+                          f"--overwrite to replace them, or choose another folder")
+    for name in earlier:
+        target = out / name
+        if target.is_dir() and not target.is_symlink():
+            raise ExportError(f"--out {str(out)!r}: {name} is a folder; remove it or choose another folder")
+        target.unlink()
+    out.mkdir(parents=True, exist_ok=True)
 
-        if path.suffix.lower() != ".npy":
-            raise MocapFormatError(f"{path}: only joints .npy files can be read until simdiff.mocap is installed")
-        if not path.exists():
-            raise FileNotFoundError(f"{path}: no such motion file")
-        return Motion(joints=np.load(path))
-    return load_motion(path)
+
+def judged(report: dict[str, Any]) -> bool:
+    """The verdict that applies: success on Earth in still air, tracked in any other environment (where the global
+    path is meant to leave the recording's)."""
+    from simdiff.physics.environment import EARTH_GRAVITY
+
+    env = report["environment"]
+    earth = env["gravity"] == EARTH_GRAVITY and not any(env["wind"])
+    return bool(report["success"] if earth else report["tracked"])
+
+
+def _strict_json(value: Any) -> Any:
+    """NaN and inf -> None, so report.json is strict JSON any parser reads."""
+    if isinstance(value, float):
+        return value if math.isfinite(value) else None
+    if isinstance(value, dict):
+        return {k: _strict_json(v) for k, v in value.items()}
+    if isinstance(value, (list, tuple)):
+        return [_strict_json(v) for v in value]
+    return value
 
 
 def project_file(path: Path, out: Path, *, gravity: float = -9.81, wind: tuple[float, float] = (0.0, 0.0),
                  friction: float = 1.0, mode: str = "quality", seed: int = 0, formats: Sequence[str] = FORMATS,
-                 stats_dir: Path | None = None, filmstrip: bool = True, retime_flights: bool = False) -> dict[str, Any]:
-    """The library call behind the CLI: load, simulate, write outputs into ``out``; returns the report dict."""
+                 stats_dir: Path | None = None, filmstrip: bool = True, retime_flights: bool = False,
+                 source_fps: float | None = None, up_axis: str | None = None, units: str | float | None = None,
+                 sample: int = 0, overwrite: bool = False) -> dict[str, Any]:
+    """The library call behind the CLI: load, simulate, write outputs into ``out``; returns the report dict.
+
+    Everything that can be checked is checked before the simulation (environment, seed, the file, ``out``). When
+    the simulator itself fails, nothing was simulated: only report.json is written, with no motion files.
+    """
+    from simdiff.errors import InvalidMotionError
+    from simdiff.mocap import load_motion
     from simdiff.physics import Environment, project
+    from simdiff.seeds import check_seed
 
     env = Environment(gravity=gravity, wind=wind, friction=friction)
-    motion = _load(path)
-    result = project(motion.joints, env, mode=mode, seed=seed, stats=stats_dir, retime_flights=retime_flights)
-    simulated = motion.replace(joints=result.joints, features=None, rotations=None, root=None, gravity=env.gravity,
+    seed = check_seed(seed)
+    motion = load_motion(path, source_fps=source_fps, up_axis=up_axis, units=units, sample=sample)
+    prepare_out(out, overwrite)
+    try:
+        result = project(motion.joints, env, mode=mode, seed=seed, stats=stats_dir, retime_flights=retime_flights)
+    except InvalidMotionError as exc:
+        if motion.meta.get("format") == "bvh" and "bone length" in str(exc):
+            raise InvalidMotionError(f"{exc} (the file was read in {motion.meta.get('units')}, detected from the "
+                                     f"body's size; pass --units if that is wrong)") from exc
+        raise
+    written = []
+    simulated = result.simulated_frames != (0, 0)
+    if simulated:
+        moved = motion.replace(joints=result.joints, features=None, rotations=None, root=None, gravity=env.gravity,
                                wind=env.wind, seed=seed,
                                meta={**motion.meta, "physics": {"source": str(path), "mode": mode,
                                                                 "retime_flights": retime_flights}})
-    out.mkdir(parents=True, exist_ok=True)
-    written = []
-    if formats:
-        import exporters
+        if formats:
+            import exporters
 
-        for name in formats:
-            target = out / f"simulated.{name if name != 'usd' else 'usda'}"
-            getattr(exporters, f"write_{name}")(simulated, target)
-            written.append(target.name)
-    if filmstrip:
-        from simdiff.physics.filmstrip import write_filmstrip
+            for name in formats:
+                target = out / f"simulated.{name if name != 'usd' else 'usda'}"
+                getattr(exporters, f"write_{name}")(moved, target)
+                written.append(target.name)
+        if filmstrip:
+            from simdiff.physics.filmstrip import write_filmstrip
 
-        write_filmstrip(motion.joints, result.joints, out / "filmstrip.png",
-                        title=f"{path.name}: g={env.gravity:g}, wind={env.wind}, {mode}, seed {seed}")
-        written.append("filmstrip.png")
-    report = {"input": str(path), "outputs": written, **result.to_dict()}
-    (out / "report.json").write_text(json.dumps(report, indent=2, default=str) + "\n")
+            write_filmstrip(motion.joints, result.joints, out / "filmstrip.png",
+                            title=f"{path.name}: g={env.gravity:g}, wind={env.wind}, {mode}, seed {seed}")
+            written.append("filmstrip.png")
+    read = {k: v for k, v in motion.meta.items() if k != "source"}
+    report = {"input": {"path": str(path), **read, "frames_at_20fps": int(motion.num_frames)},
+              "outputs": written, "output_frame": "Y up, metres, 20 fps, the frame the motion was loaded in",
+              **result.to_dict()}
+    report["performed"] = judged(report)
+    write_json_atomic(out / "report.json", _strict_json(json.loads(json.dumps(report, default=str))))
     return report
 
 
@@ -117,15 +203,18 @@ def main(argv: Sequence[str] | None = None) -> int:
     try:
         report = project_file(args.motion, args.out, gravity=args.gravity, wind=args.wind, friction=args.friction,
                               mode=args.mode, seed=args.seed, formats=args.formats, stats_dir=args.stats_dir,
-                              filmstrip=not args.no_filmstrip, retime_flights=args.retime_flights)
+                              filmstrip=not args.no_filmstrip, retime_flights=args.retime_flights,
+                              source_fps=args.fps, up_axis=args.up_axis, units=args.units, sample=args.sample,
+                              overwrite=args.overwrite)
     except (SimDiffError, OSError) as exc:
         print(f"simdiff-project: {exc}", file=sys.stderr)
         return 2
     verdict = "succeeded" if report["success"] else "tracked" if report["tracked"] else "failed"
-    print(f"{args.motion.name}: {verdict} ({report['reason']}); MPJPE {report['mpjpe_mm']:.0f} mm, "
-          f"root-relative {report['mpjpe_rootrel_mm']:.0f} mm, {report['realtime_factor']:.2f}x real time -> "
-          f"{args.out}")
-    return 0 if report["success"] or args.allow_failure else 1
+    mpjpe = report["mpjpe_mm"]
+    errors = (f"MPJPE {mpjpe:.0f} mm, root-relative {report['mpjpe_rootrel_mm']:.0f} mm, "
+              f"{report['realtime_factor']:.2f}x real time" if math.isfinite(mpjpe) else "nothing simulated")
+    print(f"{args.motion.name}: {verdict} ({report['reason']}); {errors} -> {args.out}")
+    return 0 if report["performed"] or args.allow_failure else 1
 
 
 if __name__ == "__main__":

@@ -66,9 +66,9 @@ class Environment:
 
     def __post_init__(self) -> None:
         gravity = _number("gravity", self.gravity)
-        _check_range("gravity", gravity, GRAVITY_RANGE, "m/s^2")
-        if gravity == 0.0:
+        if gravity == 0.0:  # before the range check, which would warn about a value it then refuses
             raise InvalidEnvironmentError("Environment.gravity: 0 m/s^2 leaves nothing to stand on; use a value < 0")
+        _check_range("gravity", gravity, GRAVITY_RANGE, "m/s^2")
         try:
             wind = tuple(self.wind)
         except TypeError as exc:

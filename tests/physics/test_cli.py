@@ -48,3 +48,81 @@ def test_retime_flights_reaches_the_report(tmp_path):
     assert code == 0
     report = json.loads((out / "report.json").read_text())
     assert report["retimed_flights"] == 1 and report["retimed_s"] > 1.5
+
+
+def test_a_changed_environment_is_judged_by_tracked(short_clip, tmp_path):
+    # Under Moon gravity the global path is meant to leave the recording's: "tracked" is the verdict, exit 0.
+    out = tmp_path / "moon"
+    code = main([str(short_clip), "--gravity", "-1.62", "--mode", "fast", "--formats", "npz", "--no-filmstrip",
+                 "--out", str(out)])
+    report = json.loads((out / "report.json").read_text())
+    assert report["tracked"] and report["performed"] and code == 0
+
+
+def test_a_simulator_error_writes_the_report_and_no_motion(short_clip, tmp_path, monkeypatch):
+    import simdiff.physics.projection as projection
+
+    def broken(*args, **kwargs):
+        raise RuntimeError("the simulator broke")
+
+    monkeypatch.setattr(projection, "track", broken)
+    out = tmp_path / "out"
+    assert main([str(short_clip), "--mode", "fast", "--out", str(out)]) == 1
+    assert sorted(p.name for p in out.iterdir()) == ["report.json"]  # no unsimulated input passed off as simulated
+
+    def no_nan(token):
+        raise AssertionError(f"report.json is not strict JSON: {token}")
+
+    report = json.loads((out / "report.json").read_text(), parse_constant=no_nan)
+    assert report["outputs"] == [] and report["mpjpe_mm"] is None and not report["performed"]
+    assert "the simulator broke" in report["reason"]
+
+
+def test_the_out_folder_is_checked_before_simulating(short_clip, tmp_path, capsys, monkeypatch):
+    out = tmp_path / "out"
+    args = [str(short_clip), "--mode", "fast", "--no-filmstrip", "--allow-failure", "--out", str(out)]
+    assert main(args + ["--formats", "npz,bvh"]) == 0
+    import simdiff.physics.projection as projection
+
+    monkeypatch.setattr(projection, "track", None)  # would fail loudly if a refused run got as far as simulating
+    assert main(args + ["--formats", "npz"]) == 2
+    assert "--overwrite" in capsys.readouterr().err
+    assert (out / "simulated.bvh").exists()  # refused runs touch nothing
+    monkeypatch.undo()
+    assert main(args + ["--formats", "npz", "--overwrite"]) == 0
+    assert sorted(p.name for p in out.iterdir()) == ["report.json", "simulated.npz"]  # the old BVH is gone
+    a_file = tmp_path / "a_file"
+    a_file.write_text("mine")
+    assert main([str(short_clip), "--out", str(a_file)]) == 2 and a_file.read_text() == "mine"
+    assert "is a file" in capsys.readouterr().err
+    with pytest.raises(SystemExit) as empty:
+        main([str(short_clip), "--out", ""])
+    assert empty.value.code == 2
+
+
+@pytest.mark.parametrize("seed", ["-1", "4294967296", "7.5"])
+def test_seeds_out_of_range_are_refused_before_anything_runs(short_clip, tmp_path, capsys, seed):
+    with pytest.raises(SystemExit) as exit_:
+        main([str(short_clip), "--seed", seed, "--out", str(tmp_path / "out")])
+    assert exit_.value.code == 2 and "4294967295" in capsys.readouterr().err
+    assert not (tmp_path / "out").exists()
+
+
+def test_frame_rate_and_up_axis_of_a_joint_array(tmp_path, capsys):
+    # The short clip at 60 fps, Z-up: refused as it is, read correctly with --fps 60 --up-axis z.
+    joints = np.load(shared_path("mocap", "joints22", "cmu_131_03_joints22.npy"))[:12].astype(np.float64)
+    t = np.arange(34) / 60.0
+    fine = np.stack([np.stack([np.interp(t, np.arange(12) / 20.0, joints[:, j, k]) for k in range(3)], -1)
+                     for j in range(22)], 1)
+    path = tmp_path / "take_zup_60fps.npy"
+    np.save(path, np.stack([fine[..., 0], -fine[..., 2], fine[..., 1]], -1))
+    args = [str(path), "--mode", "fast", "--formats", "npz", "--no-filmstrip", "--allow-failure"]
+    assert main(args + ["--out", str(tmp_path / "a")]) == 2
+    assert "--up-axis z" in capsys.readouterr().err
+    assert main(args + ["--fps", "60", "--up-axis", "z", "--out", str(tmp_path / "b")]) == 0
+    report = json.loads((tmp_path / "b" / "report.json").read_text())
+    assert report["input"]["source_fps"] == 60.0 and report["input"]["up_axis"] == "z"
+    with np.load(tmp_path / "b" / "simulated.npz") as npz:
+        simulated = npz["joints"]
+    assert len(simulated) == 12  # 34 frames at 60 fps are 0.55 s: 12 frames at 20 fps
+    assert np.abs(simulated[0] - joints[0]).max() < 0.15  # upright again, where it started
