@@ -117,7 +117,8 @@ def load_model(name_or_path: str | os.PathLike | None = None, *, stats_dir: str 
                tokenizer_path: str | os.PathLike | None = None) -> LoadedModel:
     """Load (once; cached per file) a model by bundled name or checkpoint path; None = the default model.
 
-    stats_dir: folder with Mean.npy/Std.npy for a checkpoint that carries no stats (an official MDM file).
+    stats_dir: folder with Mean.npy/Std.npy for a checkpoint that carries no stats (an official MDM file); without
+    it, such a checkpoint takes the Mean.npy/Std.npy beside it (so a ``--models`` folder can hold one).
     text_encoder_path: the local CLIP ViT-B/32 folder (or OpenAI's ViT-B-32.pt) for CLIP-conditioned checkpoints.
     tokenizer_path: CLIP's tokenizer folder (vocab.json + merges.txt) when it is not beside ``text_encoder_path``.
     """
@@ -135,14 +136,18 @@ def _load_cached(name: str, path: str, stamp: tuple[int, int], stats_dir: str | 
     from simdiff.model.checkpoint import load_checkpoint
 
     ckpt = load_checkpoint(path)
+    beside = Path(path).parent
+    if stats_dir is None and ckpt.mean is None and (beside / "Mean.npy").is_file() and (beside / "Std.npy").is_file():
+        stats_dir = str(beside)  # a model folder with an official MDM file and HumanML3D's stats beside it
     if stats_dir is not None:
         from simdiff.data.folder import load_stats_files
 
         mean, std = load_stats_files(Path(stats_dir))
         ckpt = dataclasses.replace(ckpt, mean=mean, std=std)
     if ckpt.mean is None:
-        raise MissingAssetError(f"model: {path} carries no normalisation stats; pass stats_dir= a folder with the "
-                                "Mean.npy and Std.npy it was trained with (HumanML3D's for an official MDM file)")
+        raise MissingAssetError(f"model: {path} carries no normalisation stats; put the Mean.npy and Std.npy it was "
+                                "trained with (HumanML3D's for an official MDM file) beside it, or pass stats_dir= "
+                                "(simdiff-eval --stats-dir) a folder holding them")
     log.info("loaded model %s from %s (%s, text encoder %s)", name, path, ckpt.kind, ckpt.text_encoder)
     return LoadedModel(name, ckpt, text_encoder_path, tokenizer_path)
 

@@ -23,7 +23,9 @@ import shlex
 import shutil
 import sys
 from pathlib import Path
+from typing import Any
 
+from simdiff.cli.arguments import positive_int
 from simdiff.model_registry import DEFAULT_CATEGORICAL, available_models
 
 #: Where a run keeps its finished rows and sections until the report is written (``--resume`` goes on from them).
@@ -38,14 +40,22 @@ def categorical_model(model: str | None, categorical: str | None) -> str | None:
     return DEFAULT_CATEGORICAL if model is None and DEFAULT_CATEGORICAL in available_models() else None
 
 
-def _positive(text: str) -> int:
+def _model(args: argparse.Namespace, log: logging.Logger) -> Any:
+    """The model to evaluate, loaded: a checkpoint with no stats of its own (an official MDM file) takes
+    --stats-dir, else those beside it, else the evaluation data's, which is what MDM normalises with."""
+    from simdiff.errors import MissingAssetError
+    from simdiff.generation import load_model
+
+    if args.stats_dir:
+        return load_model(args.model, stats_dir=args.stats_dir)
     try:
-        value = int(text)
-    except ValueError:
-        value = 0
-    if value < 1:
-        raise argparse.ArgumentTypeError(f"expected an integer >= 1, got {text!r}")
-    return value
+        return load_model(args.model)
+    except MissingAssetError as exc:
+        data = Path(args.data)
+        if "normalisation stats" not in str(exc) or not (data / "Mean.npy").is_file():
+            raise
+        log.info("%s carries no normalisation stats: using %s's Mean.npy/Std.npy", args.model, data)
+        return load_model(args.model, stats_dir=data)
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -57,6 +67,12 @@ def build_parser() -> argparse.ArgumentParser:
                         f"(default: {DEFAULT_CATEGORICAL} when --model is not given, else none; 'none': no such "
                         "rows)")
     p.add_argument("--data", default="datasets/library", help="HumanML3D-format folder with a test split")
+    p.add_argument("--stats-dir", metavar="DIR",
+                   help="Mean.npy/Std.npy for a checkpoint that carries none (an official MDM file; default: those "
+                        "beside it, else --data's)")
+    p.add_argument("--evaluator", metavar="DIR",
+                   help="text-motion evaluator files: finest.tar, glove/ (our_vab_data.npy, our_vab_words.pkl, "
+                        "our_vab_idx.pkl), t2m_mean.npy, t2m_std.npy, e.g. the official T2M release (default: bundled)")
     p.add_argument("--out", help="report folder (default: docs/eval/quick with --quick, else docs/eval/full)")
     p.add_argument("--quick", action="store_true", help="CI sizes: ddim50 only, 32 samples, 1 replication")
     p.add_argument("--samples", type=int, help="text-motion samples per replication (a multiple of 32)")
@@ -71,8 +87,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--resume", action="store_true",
                    help="go on from the parts an interrupted run of the same evaluation left in OUT/.partial")
     p.add_argument("--from-results", metavar="JSON", help="re-render OUT from a results.json; measure nothing")
-    p.add_argument("--threads", type=_positive, default=1, help="torch CPU threads per process (1: steadiest); the timing section gives every method all cores")
-    p.add_argument("--workers", type=_positive,
+    p.add_argument("--threads", type=positive_int, default=1,
+                   help="torch CPU threads per process (1: steadiest); the timing section gives every method all cores")
+    p.add_argument("--workers", type=positive_int,
                    help="processes to sample and project in (default: one per --threads cores; 1: all in this one)")
     return p
 
@@ -111,8 +128,13 @@ def main(argv: list[str] | None = None) -> int:
             from simdiff.evaluation.parallel import default_processes
 
             workers = args.workers if args.workers is not None else default_processes(args.threads)
-            results = run_evaluation(args.model, args.data, config, progress=log.info, parts=parts,
-                                     resume=args.resume, workers=workers,
+            evaluator = None
+            if args.evaluator:
+                from simdiff.evaluation.evaluator import EvaluatorFiles, load_evaluator
+
+                evaluator = load_evaluator(EvaluatorFiles.in_folder(args.evaluator))
+            results = run_evaluation(_model(args, log), args.data, config, evaluator=evaluator, progress=log.info,
+                                     parts=parts, resume=args.resume, workers=workers,
                                      categorical=categorical_model(args.model, args.categorical))
         command = ("simdiff-eval " + shlex.join(argv if argv is not None else sys.argv[1:])).strip()
         if args.from_results:

@@ -474,3 +474,27 @@ def test_only_a_categorical_model_can_be_the_variant(tiny_model, tiny_categorica
         run_evaluation(tiny_categorical, tiny_library, EvalConfig.quick(), categorical=tiny_model)
     with pytest.raises(ConfigError, match="tiny-binary is itself categorical"):
         run_evaluation(tiny_categorical, tiny_library, EvalConfig.quick(), categorical=tiny_categorical)
+
+
+def test_cli_model_without_stats_takes_them_from_the_option_or_the_data(tmp_path):
+    import argparse
+    import logging
+
+    from simdiff.cli.eval import _model
+    from tests.model.conftest import write_official
+
+    path, _ = write_official(tmp_path)
+    data, given = tmp_path / "data", tmp_path / "given"
+    for folder, std in ((data, 3.0), (given, 4.0)):
+        folder.mkdir()
+        np.save(folder / "Mean.npy", np.zeros(263, np.float32))
+        np.save(folder / "Std.npy", np.full(263, std, np.float32))
+    log = logging.getLogger("test")
+    args = argparse.Namespace(model=str(path), stats_dir=None, data=str(data))
+    assert float(_model(args, log).checkpoint.std[0]) == 3.0  # MDM normalises with the dataset's stats
+    args.stats_dir = str(given)
+    assert float(_model(args, log).checkpoint.std[0]) == 4.0
+    from simdiff.errors import MissingAssetError
+
+    with pytest.raises(MissingAssetError, match="normalisation stats"):
+        _model(argparse.Namespace(model=str(path), stats_dir=None, data=str(tmp_path / "none")), log)

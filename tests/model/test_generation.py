@@ -161,6 +161,16 @@ def test_official_mdm_file_loads_without_clip_and_samples_with_a_local_clip_fold
     assert m.num_frames == 10 and m.alpha == 0.0
     with pytest.raises(ConfigError, match="alpha.*backbone-only"):
         generate("a person walks", model=with_clip, seconds=0.5, sampler="ddim:2", alpha=0.5)
+    # A model folder (simdiff-watch / simdiff-export --models) holding the official file and HumanML3D's stats.
+    folder = tmp_path / "models" / "mdm"
+    folder.mkdir(parents=True)
+    (folder / "model.pt").write_bytes(path.read_bytes())
+    (folder / "args.json").write_bytes((path.parent / "args.json").read_bytes())
+    for name in ("Mean.npy", "Std.npy"):
+        (folder / name).write_bytes((stats / name).read_bytes())
+    np.save(folder / "Std.npy", np.full(263, 2.0, np.float32))
+    beside = load_model(folder)
+    assert beside.checkpoint.std is not None and float(beside.checkpoint.std[0]) == 2.0
 
 
 def test_available_models_and_default_model():
