@@ -108,6 +108,8 @@ def read_mdm_args(checkpoint_path: str | os.PathLike) -> MDMArgs:
 
 
 def _torch_load(path: Path) -> Any:
+    if path.is_dir():
+        raise MissingAssetError(f"checkpoint: {path} is a folder with no model.pt")
     if not path.is_file():
         raise MissingAssetError(f"checkpoint: {path} does not exist")
     try:
@@ -323,6 +325,8 @@ def load_checkpoint(path: str | os.PathLike, *, backbone_path: str | os.PathLike
     ``verify_backbone`` is False).
     """
     path = Path(path)
+    if path.is_dir() and (path / "model.pt").is_file():  # a run's or a model's folder
+        path = path / "model.pt"
     raw = _torch_load(path)
     if not (isinstance(raw, Mapping) and raw.get("format") == FORMAT):
         backbone = load_mdm_checkpoint(path)

@@ -167,10 +167,17 @@ class AdapterConfig:
         return self.bottleneck if self.bottleneck is not None else max(1, latent_dim // 2)
 
 
+#: Classifier-free guidance scales accepted anywhere (0: unconditional, 1: conditional alone); the request
+#: schema's bounds are the same (tests/model/test_config.py).
+GUIDANCE_RANGE = (0.0, 20.0)
+
+
 def check_guidance(guidance: Any, field: str = "guidance") -> float:
-    """A finite classifier-free guidance scale (1: the conditional prediction alone), or a ConfigError."""
-    if isinstance(guidance, bool) or not isinstance(guidance, (int, float)) or not math.isfinite(guidance):
-        raise ConfigError(f"{field}: expected a finite number, got {guidance!r}")
+    """A classifier-free guidance scale in GUIDANCE_RANGE (1: the conditional prediction alone), or a ConfigError."""
+    lo, hi = GUIDANCE_RANGE
+    if (isinstance(guidance, bool) or not isinstance(guidance, (int, float)) or not math.isfinite(guidance)
+            or not lo <= guidance <= hi):
+        raise ConfigError(f"{field}: expected a number from {lo:g} to {hi:g}, got {guidance!r}")
     return float(guidance)
 
 

@@ -159,3 +159,13 @@ def test_adapter_only_checkpoint_over_an_official_mdm_file(tmp_path):
     phi = torch.tensor([[-2.0, 0.0, 3.0]])
     with torch.no_grad():
         assert torch.equal(ckpt.model.eval()(x, t, text, phi=phi), model.eval()(x, t, text, phi=phi))
+
+
+def test_a_folder_is_read_as_the_model_pt_inside_it(tmp_path):
+    from simdiff.errors import MissingAssetError
+
+    path = save_checkpoint(tmp_path / "run" / "model.pt", tiny_model(adapters=False))
+    assert load_checkpoint(tmp_path / "run").path == path  # simdiff-train --init-from RUN_DIR, as simdiff-eval takes
+    (tmp_path / "empty").mkdir()
+    with pytest.raises(MissingAssetError, match="is a folder with no model.pt"):
+        load_checkpoint(tmp_path / "empty")
