@@ -16,6 +16,7 @@ from __future__ import annotations
 
 import csv
 import dataclasses
+import json
 import logging
 import math
 import os
@@ -80,6 +81,7 @@ class TrainConfig:
     precision: str = "fp32"
     num_workers: int = 0
     resume: bool = False
+    overwrite: bool = False  # start a new run in an out_dir that holds one (without it, that is refused)
     # > 0: add MDM's velocity loss on the features with this weight (the adapters of 2026-12-14 trained without
     # it add frame-to-frame jitter to every channel; see the simdiff-small card)
     velocity_weight: float = 0.0
@@ -108,6 +110,17 @@ class TrainConfig:
         for name in ("velocity_weight", "foot_contact_weight"):
             if not (math.isfinite(getattr(self, name)) and getattr(self, name) >= 0):
                 raise ConfigError(f"{name}: expected a number >= 0, got {getattr(self, name)!r}")
+        if not (math.isfinite(self.weight_decay) and self.weight_decay >= 0):
+            raise ConfigError(f"weight_decay: expected a number >= 0, got {self.weight_decay!r}")
+        if self.max_minutes is not None and not (math.isfinite(self.max_minutes) and self.max_minutes > 0):
+            raise ConfigError(f"max_minutes: expected a positive number or None, got {self.max_minutes!r}")
+        if isinstance(self.num_workers, bool) or not isinstance(self.num_workers, int) or self.num_workers < 0:
+            raise ConfigError(f"num_workers: expected an integer >= 0, got {self.num_workers!r}")
+        out = Path(self.out_dir)
+        if out.exists() and not out.is_dir():
+            raise ConfigError(f"out_dir: {out} is a file, expected a folder")
+        if self.resume and self.overwrite:
+            raise ConfigError("resume and overwrite: pick one (continue the run in out_dir, or start it again)")
         check_guidance(self.default_guidance, "default_guidance")
         if self.ema_decay is not None and not 0.0 < self.ema_decay < 1.0:
             raise ConfigError(f"ema_decay: expected a number in (0, 1) or None, got {self.ema_decay!r}")
@@ -215,11 +228,12 @@ def train(config: TrainConfig, progress: Callable[[int, int, float], Any] | None
     device = torch.device(f"cuda:{local_rank}" if torch.cuda.is_available() else "cpu")
     torch.manual_seed(config.seed + rank)  # crops and text dropout differ per rank; weights are synced by DDP
     out = Path(config.out_dir)
-    if rank == 0:
-        out.mkdir(parents=True, exist_ok=True)
-
+    earlier = [n for n in (STATE_FILE, "model.pt") if (out / n).is_file()]
+    if earlier and not (config.resume or config.overwrite):
+        raise ConfigError(f"out_dir: {out} already holds a training run ({', '.join(earlier)}); pass --resume to "
+                          f"continue it, --overwrite to start it again, or choose another folder")
     dataset = HumanML3D(config.data, config.split, stats_dir=config.stats_dir, min_frames=config.min_frames,
-                        max_frames=config.max_frames)
+                        max_frames=config.max_frames, use_phi=config.mode == "adapters")
     if config.mode == "adapters" and not dataset.has_phi:
         raise DatasetError(f"{config.data}: adapter training needs physics parameters per clip (phi/<id>.json)")
     sampler = DistributedSampler(dataset, num_replicas=world, rank=rank, shuffle=True,
@@ -231,14 +245,20 @@ def train(config: TrainConfig, progress: Callable[[int, int, float], Any] | None
 
     model = build_model(config).to(device)
     encoder = load_text_encoder(model.backbone_config.text_encoder, config.text_encoder_path, config.tokenizer_path)
+    if rank == 0:  # only now: a run refused for its data, backbone or encoder leaves no empty folder behind
+        out.mkdir(parents=True, exist_ok=True)
     optimizer = build_optimizer(model, config)
     named = {n: p for n, p in model.named_parameters() if p.requires_grad}
     ema = EMA(named, config.ema_decay) if config.ema_decay else None
     diffusion = GaussianDiffusion.from_config(config.schedule)
     step, history = 0, []
     if config.resume and (out / STATE_FILE).is_file():
-        step, history = _restore(out / STATE_FILE, model, optimizer, ema)
+        step, history = _restore(out / STATE_FILE, model, optimizer, ema, config)
         log.info("resumed %s at step %d", out, step)
+        if loader.generator is not None:  # a fresh shuffle from here, not the first epoch's order again
+            loader.generator.manual_seed(config.seed + 1_000_003 * step)
+    elif config.resume:
+        log.warning("%s holds no %s: nothing to resume, starting a new run", out, STATE_FILE)
     net: nn.Module = model
     if distributed:
         net = nn.parallel.DistributedDataParallel(model, device_ids=[local_rank] if device.type == "cuda" else None)
@@ -349,7 +369,7 @@ def _save(config: TrainConfig, out: Path, model: SimDiffModel, optimizer: torch.
     tmp = out / (STATE_FILE + ".tmp")
     torch.save({"step": step, "history": [list(h) for h in history], "trainable": raw,
                 "optimizer": optimizer.state_dict(), "ema": None if ema is None else ema.shadow,
-                "rng": torch.get_rng_state()}, tmp)
+                "rng": torch.get_rng_state(), "shape": json.dumps(_shape(config))}, tmp)
     os.replace(tmp, out / STATE_FILE)
     meta = {**config.meta, "mode": config.mode, "steps": step, "dataset": str(config.data),
             "final_loss": history[-1][1] if history else None,
@@ -370,16 +390,52 @@ def _save(config: TrainConfig, out: Path, model: SimDiffModel, optimizer: torch.
     return path
 
 
-def _restore(path: Path, model: SimDiffModel, optimizer: torch.optim.Optimizer,
-             ema: EMA | None) -> tuple[int, list[tuple[int, float, float]]]:
+def _shape(config: TrainConfig) -> dict[str, Any]:
+    """What a resumed run must share with the run it continues: the mode and the network it trains."""
+    shape: dict[str, Any] = {"mode": config.mode, "schedule": dataclasses.asdict(config.schedule)}
+    if config.init_from:
+        shape["init_from"] = str(Path(config.init_from).resolve())
+    else:
+        shape["backbone"] = dataclasses.asdict(config.backbone)
+    if config.mode == "adapters":
+        adapters = dataclasses.asdict(config.adapters)
+        adapters.pop("default_alpha", None)  # stored in the checkpoint, not part of the network
+        shape["adapters"] = adapters
+    return shape
+
+
+def _differences(saved: Any, asked: Any, prefix: str = "") -> list[str]:
+    if isinstance(saved, dict) and isinstance(asked, dict):
+        return [d for k in sorted(set(saved) | set(asked))
+                for d in _differences(saved.get(k), asked.get(k), f"{prefix}{k}.")]
+    return [] if saved == asked else [f"{prefix[:-1]}: {saved!r} there, {asked!r} now"]
+
+
+def _restore(path: Path, model: SimDiffModel, optimizer: torch.optim.Optimizer, ema: EMA | None,
+             config: TrainConfig) -> tuple[int, list[tuple[int, float, float]]]:
     state = torch.load(path, map_location="cpu", weights_only=True)
+    if "shape" in state:  # written since the run's shape was recorded
+        saved = json.loads(state["shape"])
+        if differences := _differences(saved, json.loads(json.dumps(_shape(config)))):
+            raise ConfigError(f"resume: {path.parent} was started with other settings ({'; '.join(differences)}); "
+                              f"pass the same options to continue it, or use another --out")
     params = dict(model.named_parameters())
     if set(state["trainable"]) != {n for n, p in params.items() if p.requires_grad}:
-        raise ConfigError(f"resume: {path} was written by a run with other trainable parameters (another mode?)")
+        raise ConfigError(f"resume: {path} was written by a run with other trainable parameters (another mode or "
+                          f"network size?); pass the options it was started with")
+    shapes = {n: tuple(v.shape) for n, v in state["trainable"].items()}
+    if wrong := [n for n, p in params.items() if p.requires_grad and tuple(p.shape) != shapes[n]]:
+        raise ConfigError(f"resume: {path} holds other shapes for {len(wrong)} parameter(s), e.g. {wrong[0]} "
+                          f"{shapes[wrong[0]]} there, {tuple(params[wrong[0]].shape)} now: another network size; "
+                          f"pass the options it was started with")
     with torch.no_grad():
         for n, value in state["trainable"].items():
             params[n].copy_(value)
     optimizer.load_state_dict(state["optimizer"])
+    for group in optimizer.param_groups:  # the lr asked for now, not the saved one (a lower lr to go on)
+        if group["lr"] != config.lr:
+            log.info("resume: lr %g (the run used %g)", config.lr, group["lr"])
+            group["lr"] = config.lr
     if ema is not None:  # a run that had no EMA before starts its average at the restored weights
         saved = state.get("ema") or {k: p.detach() for k, p in ema.params.items()}
         ema.shadow = {k: v.to(params[k].device).clone() for k, v in saved.items()}

@@ -6,6 +6,8 @@ import json
 import logging
 import sys
 
+from simdiff.cli.arguments import positive_int
+
 EXAMPLES = """\
 examples:
   # a small backbone (d 256, 4 layers) on a HumanML3D-format folder, 30 minutes on a CPU
@@ -61,8 +63,10 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--precision", choices=("fp32", "bf16", "auto"), default="fp32",
                    help="bf16 autocast is fast only on GPUs and on CPUs with AMX or AVX512-BF16; auto picks it there")
     p.add_argument("--num-workers", type=int, default=0)
-    p.add_argument("--threads", type=int, help="torch CPU threads")
-    p.add_argument("--resume", action="store_true", help="continue from OUT/train_state.pt")
+    p.add_argument("--threads", type=positive_int, help="torch CPU threads")
+    p.add_argument("--resume", action="store_true",
+                   help="continue from OUT/train_state.pt (with the options the run was started with)")
+    p.add_argument("--overwrite", action="store_true", help="start again in an OUT that holds a run")
     g = p.add_argument_group("backbone (new backbones only)")
     g.add_argument("--text-encoder", choices=("all-minilm-l6-v2", "clip-vit-b32"), default="all-minilm-l6-v2")
     g.add_argument("--clip-path", help="local CLIP ViT-B/32: a Hugging Face folder, or OpenAI's ViT-B-32.pt")
@@ -122,12 +126,17 @@ def main(argv: list[str] | None = None) -> int:
             weight_decay=args.weight_decay, ema_decay=args.ema, checkpoint_minutes=args.checkpoint_minutes,
             log_every=args.log_every, seed=args.seed, pad_to=args.pad_to, min_frames=args.min_frames,
             max_frames=args.max_frames, precision=args.precision,
-            num_workers=args.num_workers, resume=args.resume, velocity_weight=args.velocity_loss,
+            num_workers=args.num_workers, resume=args.resume, overwrite=args.overwrite,
+            velocity_weight=args.velocity_loss,
             foot_contact_weight=args.foot_contact_loss, meta=meta)
         result = train(config)
     except SimDiffError as exc:
         print(f"simdiff-train: {exc}", file=sys.stderr)
         return 2
+    except KeyboardInterrupt:  # train() saved the run first
+        print(f"simdiff-train: interrupted; the run is saved in {args.out}: continue it with the same options and "
+              f"--resume", file=sys.stderr)
+        return 130
     logging.getLogger("simdiff.train").info("done: %d steps, final loss %.5f, checkpoint %s",
                                             result.steps, result.final_loss, result.checkpoint)
     return 0

@@ -81,10 +81,12 @@ class HumanML3D(Dataset):
         max_frames: int = MAX_FRAMES,
         min_frames: int = MIN_FRAMES,
         unit_length: int = UNIT_LENGTH,
+        use_phi: bool = True,
     ) -> None:
         self.root = Path(root)
         if not self.root.is_dir():
-            raise DatasetError(f"root: dataset folder {self.root} does not exist")
+            raise DatasetError(f"root: {self.root} is a file, expected a dataset folder" if self.root.exists()
+                               else f"root: dataset folder {self.root} does not exist")
         for sub in (folder.FEATURES_DIR, folder.TEXTS_DIR):
             if not (self.root / sub).is_dir():
                 raise DatasetError(f"{self.root / sub}: missing (a HumanML3D folder has {sub}/)")
@@ -99,7 +101,8 @@ class HumanML3D(Dataset):
         self.unit_length = unit_length
         mean, std = folder.load_stats_files(Path(stats_dir) if stats_dir is not None else self.root)
         self.mean, self.std = mean, std
-        self.has_phi = (self.root / folder.PHI_DIR).is_dir()
+        # use_phi=False (backbone training): physics parameters are neither read nor required
+        self.has_phi = use_phi and (self.root / folder.PHI_DIR).is_dir()
         self.report = LoadReport()
         self._entries: list[_Entry] = []
         self._load(folder.read_split(self.root, split))

@@ -110,6 +110,7 @@ def test_adapter_training_without_phi_is_refused(tiny_dataset, tiny_backbone_fil
     with pytest.raises(DatasetError, match="phi"):
         train(TrainConfig(data=str(tiny_dataset), out_dir=str(tmp_path / "o"), mode="adapters",
                           init_from=str(tiny_backbone_file), steps=1, **TINY_TRAIN))
+    assert not (tmp_path / "o").exists()  # a refused run leaves no empty folder
     with pytest.raises(ConfigError, match="init_from"):
         TrainConfig(data="d", out_dir="o", mode="adapters")
     with pytest.raises(ConfigError, match="precision: expected one of fp32, bf16, auto"):
@@ -218,3 +219,51 @@ def test_a_tiny_model_learns_its_training_motions(tmp_path):
         train(TrainConfig(steps=steps, resume=True, **cfg))
         errors.append(_sample_error(tmp_path / "run" / "model.pt", clips, stats))
     assert errors[1] < errors[0] and errors[2] < 0.5 * errors[0], errors
+
+
+def test_a_run_is_never_overwritten_and_resumes_only_as_it_was_started(tiny_dataset, tmp_path, caplog):
+    import dataclasses
+
+    out = tmp_path / "run"
+    train(TrainConfig(data=str(tiny_dataset), out_dir=str(out), steps=2, **TINY_TRAIN))
+    with pytest.raises(ConfigError, match="already holds a training run.*--resume.*--overwrite"):
+        train(TrainConfig(data=str(tiny_dataset), out_dir=str(out), steps=2, **TINY_TRAIN))
+    wider = {**TINY_TRAIN, "backbone": dataclasses.replace(TINY, latent_dim=TINY.latent_dim * 2)}
+    with pytest.raises(ConfigError, match=f"other settings.*backbone.latent_dim: {TINY.latent_dim} there"):
+        train(TrainConfig(data=str(tiny_dataset), out_dir=str(out), steps=3, resume=True, **wider))
+    # The same run goes on, at the learning rate asked for now.
+    train(TrainConfig(data=str(tiny_dataset), out_dir=str(out), steps=3, resume=True, lr=5e-4, **TINY_TRAIN))
+    state = torch.load(out / "train_state.pt", weights_only=True)
+    assert state["step"] == 3 and state["optimizer"]["param_groups"][0]["lr"] == 5e-4
+    train(TrainConfig(data=str(tiny_dataset), out_dir=str(out), steps=1, overwrite=True, **TINY_TRAIN))
+    assert [int(r["step"]) for r in csv.DictReader(open(out / "loss.csv"))] == [1]  # started again
+    with caplog.at_level("WARNING", logger="simdiff.train"):
+        train(TrainConfig(data=str(tiny_dataset), out_dir=str(tmp_path / "new"), steps=1, resume=True, **TINY_TRAIN))
+    assert "nothing to resume" in caplog.text
+
+
+def test_bad_training_numbers_are_refused(tmp_path):
+    a_file = tmp_path / "a_file"
+    a_file.write_text("")
+    for bad, message in (({"weight_decay": float("nan")}, "weight_decay"), ({"weight_decay": -1.0}, "weight_decay"),
+                         ({"max_minutes": 0.0}, "max_minutes"), ({"max_minutes": float("nan")}, "max_minutes"),
+                         ({"num_workers": -1}, "num_workers"), ({"default_guidance": -1.0}, "default_guidance"),
+                         ({"out_dir": str(a_file)}, "is a file"), ({"resume": True, "overwrite": True}, "pick one")):
+        with pytest.raises(ConfigError, match=message):
+            TrainConfig(**{"data": "d", "out_dir": str(tmp_path / "o"), **bad})
+
+
+def test_cli_threads_and_interrupt(capsys, monkeypatch, tiny_dataset, tmp_path):
+    import simdiff.train
+    from simdiff.cli.train import main
+
+    with pytest.raises(SystemExit) as exc:
+        main(["--data", str(tiny_dataset), "--out", str(tmp_path / "o"), "--threads", "0"])
+    assert exc.value.code == 2
+
+    def interrupted(config, progress=None):
+        raise KeyboardInterrupt
+
+    monkeypatch.setattr(simdiff.train, "train", interrupted)
+    assert main(["--data", str(tiny_dataset), "--out", str(tmp_path / "o")]) == 130
+    assert "--resume" in capsys.readouterr().err
