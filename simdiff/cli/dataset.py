@@ -20,6 +20,7 @@ import json
 import logging
 import sys
 
+from simdiff.cli.arguments import positive_int
 from simdiff.errors import SimDiffError
 
 
@@ -56,7 +57,7 @@ def _parser() -> argparse.ArgumentParser:
     aug.add_argument("--retime-flights", action="store_true",
                      help="under gravity weaker than Earth's, let each flight last as long as its take-off carries it "
                           "(simdiff.physics.retime)")
-    aug.add_argument("--workers", type=int, default=None, help="local processes (default: CPU count)")
+    aug.add_argument("--workers", type=positive_int, default=None, help="local processes (default: CPU count)")
     aug.add_argument("--ray", nargs="?", const="local", default=None, metavar="ADDRESS",
                      help="run on a Ray cluster at ADDRESS (without ADDRESS: the local Ray, started if none runs)")
     merge = sub.add_parser("merge", help="one dataset folder holding the clips and splits of several")

@@ -84,6 +84,8 @@ class AugmentConfig:
             problems.append(f"shard_size: expected >= 1, got {self.shard_size}")
         if self.families is not None and not self.families:
             problems.append("families: expected at least one family name (or None for every clip)")
+        if self.limit is not None and self.limit < 1:
+            problems.append(f"limit: expected >= 1 (or None for every clip), got {self.limit}")
         if self.per_family is not None and self.per_family < 1:
             problems.append(f"per_family: expected >= 1, got {self.per_family}")
         if self.max_seconds is not None and not self.max_seconds > 0:

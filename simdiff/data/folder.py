@@ -78,7 +78,8 @@ def parse_caption_line(line: str, *, path: Path | str, lineno: int) -> Caption:
 def read_captions(path: Path) -> list[Caption]:
     if not path.is_file():
         raise DatasetError(f"{path}: caption file missing")
-    lines = [ln for ln in path.read_text(encoding="utf-8").splitlines() if ln.strip()]
+    # utf-8-sig: an editor's byte-order mark would otherwise start the first caption's text
+    lines = [ln for ln in path.read_text(encoding="utf-8-sig").splitlines() if ln.strip()]
     if not lines:
         raise DatasetError(f"{path}: caption file has no captions")
     return [parse_caption_line(ln, path=path, lineno=i + 1) for i, ln in enumerate(lines)]

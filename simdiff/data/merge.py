@@ -53,6 +53,13 @@ def merge_datasets(sources: Sequence[str | Path], out: str | Path, *, copy: bool
             raise DatasetError(f"{src}: Mean.npy/Std.npy differ from {srcs[0]}'s; clips normalised differently "
                                f"cannot share one pair (merge folders made from the same source dataset)")
 
+    with_phi = [(src / folder.PHI_DIR).is_dir() for src in srcs]
+    if any(with_phi) and not all(with_phi):
+        plain = [str(src) for src, has in zip(srcs, with_phi) if not has]
+        raise DatasetError(f"sources: {', '.join(plain)} {'has' if len(plain) == 1 else 'have'} no {folder.PHI_DIR}/ "
+                           f"while the others are simulator-augmented; a merged folder is one or the other (its "
+                           f"plain clips would be skipped as corrupt in adapter training)")
+
     owner: dict[str, Path] = {}
     splits: dict[str, list[str]] = {split: [] for split in folder.SPLITS}
     per_source: dict[str, dict[str, int]] = {}

@@ -18,6 +18,7 @@ over 9 s (measured on the library): the very drift the wind condition is about.
 """
 from __future__ import annotations
 
+import logging
 import re
 import shutil
 from pathlib import Path
@@ -25,6 +26,8 @@ from typing import Any
 
 from simdiff.data import folder
 from simdiff.errors import DatasetError
+
+log = logging.getLogger(__name__)
 
 #: Prefix of a mirrored clip's id, as in HumanML3D (M000001 is the mirror of 000001).
 MIRROR_PREFIX = "M"
@@ -47,8 +50,8 @@ def mirror_wind(wind: tuple[float, float]) -> tuple[float, float]:
 
 def _swap_word(word: str) -> str:
     swapped = _SWAPS.get(word.lower())
-    if swapped is None:
-        return word
+    if swapped is None:  # "left-hand", "left-handed": swap the parts of a compound not listed whole
+        return "-".join(_swap_word(part) for part in word.split("-")) if "-" in word else word
     if word.isupper():
         return swapped.upper()
     return swapped.capitalize() if word[:1].isupper() else swapped
@@ -111,12 +114,20 @@ def mirror_dataset(src: str | Path, out: str | Path) -> dict[str, Any]:
                            f"mirroring it again would write clips that exist")
     with folder.built_beside(out, "mirror", ".mirroring") as tmp:
         written: dict[str, list[str]] = {}
+        skipped: dict[str, str] = {}
         for split, ids in splits.items():
-            written[split] = sorted(mirror_clip(src, tmp, clip_id) for clip_id in ids)
+            written[split] = []
+            for clip_id in ids:
+                try:
+                    written[split].append(mirror_clip(src, tmp, clip_id))
+                except DatasetError as exc:  # as the training loader and augment do: skip it, say which and why
+                    log.warning("mirror: skipped %s: %s", clip_id, exc)
+                    skipped[clip_id] = str(exc)
+            written[split].sort()
             folder.write_split(tmp, split, written[split])
         for name in ("Mean.npy", "Std.npy"):
             shutil.copyfile(src / name, tmp / name)
         record = {"source": str(src), "clips": {k: len(v) for k, v in written.items()},
-                  "prefix": MIRROR_PREFIX, "wind": "w_x negated, w_y and gravity kept"}
+                  "prefix": MIRROR_PREFIX, "wind": "w_x negated, w_y and gravity kept", "skipped": skipped}
         folder.write_json(tmp / MIRROR_RECORD, record)
     return record

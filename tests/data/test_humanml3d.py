@@ -187,3 +187,13 @@ def test_real_humanml3d_clip_with_official_stats(tmp_path, official_folder):
     starts = [s for s in range(feats.shape[0] - length + 1) if np.allclose(feats[s : s + length], window, atol=1e-4)]
     assert len(starts) == 1
     assert json.dumps(ds.report.skipped) == "{}"
+
+
+def test_caption_files_with_a_byte_order_mark_or_crlf_read_as_plain_text(tmp_path):
+    from simdiff.data.folder import read_captions
+
+    path = tmp_path / "000001.txt"
+    line = "\ufeffa person waves café.#a/DET person/NOUN wave/VERB café/NOUN#0.0#0.0\r\n\r\n"
+    path.write_bytes(line.encode("utf-8"))
+    [caption] = read_captions(path)
+    assert caption.text == "a person waves café." and caption.tokens[0] == "a/DET"

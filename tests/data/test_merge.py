@@ -73,6 +73,17 @@ def test_different_statistics_are_refused(tmp_path):
     assert not (tmp_path / "out").exists()
 
 
+def test_plain_and_augmented_folders_are_not_merged(tmp_path):
+    a, _ = _two_sources(tmp_path)
+    plain = write_official_folder(tmp_path / "p", {"p1": ramp_clip(48)})
+    with pytest.raises(DatasetError, match=f"{plain} has no phi/ while the others are simulator-augmented"):
+        merge_datasets([a, plain], tmp_path / "out")
+    assert not (tmp_path / "out").exists()
+    # Backbone training reads such a folder's clips without their physics parameters.
+    assert len(HumanML3D(a, "train", min_frames=24, use_phi=False)) == 1
+    assert HumanML3D(a, "train", min_frames=24, use_phi=False)[0][4] is None
+
+
 def test_a_listed_clip_without_features_is_named(tmp_path):
     a, b = _two_sources(tmp_path)
     (b / "new_joint_vecs" / "b1.npy").unlink()

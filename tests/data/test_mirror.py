@@ -35,6 +35,8 @@ def test_captions_swap_sides_and_turning_senses():
     assert mirror_text("Turns LEFT, then right; circles counterclockwise.") == \
         "Turns RIGHT, then left; circles clockwise."
     assert mirror_text("a person walks forward upright.") == "a person walks forward upright."
+    assert mirror_text("a left-hand wave by the left-handed man, counter-clockwise") == \
+        "a right-hand wave by the right-handed man, clockwise"
     caption = mirror_caption(Caption("steps to the right", ("step/VERB", "to/ADP", "the/DET", "right/NOUN"), 1.0, 2.0))
     assert caption == Caption("steps to the left", ("step/VERB", "to/ADP", "the/DET", "left/NOUN"), 1.0, 2.0)
     assert mirror_wind((7.5, -2.0)) == (-7.5, -2.0)
@@ -83,11 +85,18 @@ def test_refusals_name_the_problem_and_write_nothing(tmp_path):
     merge_datasets([src, mirrored], both)
     with pytest.raises(DatasetError, match="already holds mirror images"):
         mirror_dataset(both, tmp_path / "again")
-    (src / "new_joint_vecs" / "hop_g.npy").write_bytes(b"not an npy file")
-    with pytest.raises(DatasetError, match="hop_g.npy"):
-        mirror_dataset(src, tmp_path / "broken")
-    assert not (tmp_path / "broken").exists()
     assert not [p for p in tmp_path.iterdir() if p.name.endswith(".mirroring")]
+
+
+def test_a_corrupt_clip_is_skipped_and_recorded_as_the_loader_would(tmp_path, caplog):
+    src = _source(tmp_path)
+    (src / "new_joint_vecs" / "hop_g.npy").write_bytes(b"not an npy file")
+    with caplog.at_level("WARNING", logger="simdiff.data.mirror"):
+        record = mirror_dataset(src, tmp_path / "m")
+    assert record["clips"] == {"train": 1, "val": 0, "test": 0}
+    assert list(record["skipped"]) == ["hop_g"] and "hop_g.npy" in record["skipped"]["hop_g"]
+    assert "skipped hop_g" in caplog.text
+    assert (tmp_path / "m" / "train.txt").read_text().split() == ["Mwalk_w"]
 
 
 def test_cli_mirror(tmp_path, capsys):
