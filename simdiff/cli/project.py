@@ -26,7 +26,7 @@ examples:
   simdiff-project results.npy --sample 2 --formats npz --out mdm    # clip 2 of an MDM results.npy, NPZ only
 
 The outputs are at 20 fps, Y up, in metres, in the frame the motion was loaded in (a BVH is put on the floor,
-at the origin, facing +Z); report.json's "input" says what was read and how.
+at the origin, facing +Z, unless --source-frame); report.json's "input" says what was read and how.
 
 Exit status: 0 when the body performed the motion: it succeeded (PHC criterion) on Earth in still air, or it
 tracked it (no fall, pose kept) under any other gravity or wind, where the global path is meant to change;
@@ -87,6 +87,9 @@ def build_parser() -> argparse.ArgumentParser:
     src.add_argument("--units", type=_units, metavar="NAME|M",
                      help="BVH units: a name (cm, m, mm, inch, ...) or metres per unit (default: from the body's size)")
     src.add_argument("--sample", type=int, default=0, help="which clip of an MDM results.npy (default 0)")
+    src.add_argument("--source-frame", action="store_true",
+                     help="BVH: keep the take's own position and heading (Y up, metres) instead of putting it at the "
+                          "origin facing +Z, so the result overlays the take")
     p.add_argument("--formats", type=_formats, default=FORMATS, help="comma list of npz,bvh,usd (default all)")
     p.add_argument("--stats-dir", type=Path, help="folder with Mean.npy/Std.npy for d_l2 (default: raw features)")
     p.add_argument("--no-filmstrip", action="store_true", help="skip filmstrip.png")
@@ -143,7 +146,7 @@ def project_file(path: Path, out: Path, *, gravity: float = -9.81, wind: tuple[f
                  friction: float = 1.0, mode: str = "quality", seed: int = 0, formats: Sequence[str] = FORMATS,
                  stats_dir: Path | None = None, filmstrip: bool = True, retime_flights: bool = False,
                  source_fps: float | None = None, up_axis: str | None = None, units: str | float | None = None,
-                 sample: int = 0, overwrite: bool = False) -> dict[str, Any]:
+                 sample: int = 0, overwrite: bool = False, source_frame: bool = False) -> dict[str, Any]:
     """The library call behind the CLI: load, simulate, write outputs into ``out``; returns the report dict.
 
     Everything that can be checked is checked before the simulation (environment, seed, the file, ``out``). When
@@ -156,7 +159,8 @@ def project_file(path: Path, out: Path, *, gravity: float = -9.81, wind: tuple[f
 
     env = Environment(gravity=gravity, wind=wind, friction=friction)
     seed = check_seed(seed)
-    motion = load_motion(path, source_fps=source_fps, up_axis=up_axis, units=units, sample=sample)
+    motion = load_motion(path, source_fps=source_fps, up_axis=up_axis, units=units, sample=sample,
+                         canonical=False if source_frame else None)
     prepare_out(out, overwrite)
     try:
         result = project(motion.joints, env, mode=mode, seed=seed, stats=stats_dir, retime_flights=retime_flights)
@@ -186,6 +190,8 @@ def project_file(path: Path, out: Path, *, gravity: float = -9.81, wind: tuple[f
                             title=f"{path.name}: g={env.gravity:g}, wind={env.wind}, {mode}, seed {seed}")
             written.append("filmstrip.png")
     read = {k: v for k, v in motion.meta.items() if k != "source"}
+    read["placed"] = ("at the origin on the floor, facing +Z" if motion.meta.get("format") == "bvh" and not source_frame
+                      else "as in the file")
     report = {"input": {"path": str(path), **read, "frames_at_20fps": int(motion.num_frames)},
               "outputs": written, "output_frame": "Y up, metres, 20 fps, the frame the motion was loaded in",
               **result.to_dict()}
@@ -205,7 +211,7 @@ def main(argv: Sequence[str] | None = None) -> int:
                               mode=args.mode, seed=args.seed, formats=args.formats, stats_dir=args.stats_dir,
                               filmstrip=not args.no_filmstrip, retime_flights=args.retime_flights,
                               source_fps=args.fps, up_axis=args.up_axis, units=args.units, sample=args.sample,
-                              overwrite=args.overwrite)
+                              overwrite=args.overwrite, source_frame=args.source_frame)
     except (SimDiffError, OSError) as exc:
         print(f"simdiff-project: {exc}", file=sys.stderr)
         return 2

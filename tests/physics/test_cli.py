@@ -126,3 +126,21 @@ def test_frame_rate_and_up_axis_of_a_joint_array(tmp_path, capsys):
         simulated = npz["joints"]
     assert len(simulated) == 12  # 34 frames at 60 fps are 0.55 s: 12 frames at 20 fps
     assert np.abs(simulated[0] - joints[0]).max() < 0.15  # upright again, where it started
+
+
+def test_a_bvh_take_keeps_its_own_place_with_source_frame(tmp_path):
+    from simdiff.mocap import load_motion
+
+    take = shared_path("mocap", "bvh", "cmu_02_01.bvh")
+    args = [str(take), "--mode", "fast", "--formats", "npz", "--no-filmstrip", "--allow-failure"]
+    assert main(args + ["--out", str(tmp_path / "placed")]) == 0
+    assert main(args + ["--source-frame", "--out", str(tmp_path / "own")]) == 0
+    placed = json.loads((tmp_path / "placed" / "report.json").read_text())["input"]
+    own = json.loads((tmp_path / "own" / "report.json").read_text())["input"]
+    assert placed["placed"].startswith("at the origin") and own["placed"] == "as in the file"
+    assert own["format"] == "bvh" and own["units"] and own["up_axis"] in ("y", "z") and own["source_fps"] == 120.0
+    raw = load_motion(take, canonical=False).joints
+    with np.load(tmp_path / "own" / "simulated.npz") as npz:
+        simulated = npz["joints"]
+    assert np.linalg.norm(simulated[1, 0, [0, 2]] - raw[1, 0, [0, 2]]) < 0.1  # where the take starts, not the origin
+    assert np.linalg.norm(raw[1, 0, [0, 2]]) > 0.5
