@@ -41,15 +41,17 @@ def categorical_model(model: str | None, categorical: str | None) -> str | None:
 
 
 def _model(args: argparse.Namespace, log: logging.Logger) -> Any:
-    """The model to evaluate, loaded: a checkpoint with no stats of its own (an official MDM file) takes
-    --stats-dir, else those beside it, else the evaluation data's, which is what MDM normalises with."""
+    """The model to evaluate: its name or path as given, or, for a checkpoint with no stats of its own (an official
+    MDM file), loaded with --stats-dir, else the stats beside it, else the evaluation data's, which is what MDM
+    normalises with. (A name keeps the report's first-sample timing, which loads the model afresh.)"""
     from simdiff.errors import MissingAssetError
     from simdiff.generation import load_model
 
     if args.stats_dir:
         return load_model(args.model, stats_dir=args.stats_dir)
     try:
-        return load_model(args.model)
+        load_model(args.model)  # cached: run_evaluation takes this same load
+        return args.model
     except MissingAssetError as exc:
         data = Path(args.data)
         if "normalisation stats" not in str(exc) or not (data / "Mean.npy").is_file():

@@ -64,6 +64,7 @@ class TextMotionEvaluator:
             raise DatasetError(f"word vectors: {words.dim}-d, but the text encoder takes {encoders.config.dim_word}-d")
         if (np.asarray(std) <= 0).any():
             raise DatasetError("evaluator std: every entry must be > 0")
+        self.source = "given"  # what it was loaded from: "bundled" or the checkpoint's path (load_evaluator)
         self.encoders = encoders.to(device).eval()
         self.words = words
         self.mean = np.asarray(mean, dtype=np.float32)
@@ -122,4 +123,7 @@ def load_evaluator(files: EvaluatorFiles | None = None, device: str | torch.devi
             )
     encoders = load_encoders(files.checkpoint)
     words = WordVectorizer.from_glove_dir(files.glove_dir)
-    return TextMotionEvaluator(encoders, words, _load_stats(files.mean, "mean"), _load_stats(files.std, "std"), device)
+    evaluator = TextMotionEvaluator(encoders, words, _load_stats(files.mean, "mean"), _load_stats(files.std, "std"),
+                                    device)
+    evaluator.source = "bundled" if files.checkpoint.parent == BUNDLED_DIR else str(files.checkpoint)
+    return evaluator

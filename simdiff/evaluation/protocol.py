@@ -1056,7 +1056,8 @@ def _evaluate(loaded: Any, model: Any, data: Path, config: EvalConfig, evaluator
     timing = timed("timing", run.timing)
     if config.first_sample and not isinstance(model, LoadedModel):
         timing["first_sample_s"] = timed("first sample", lambda: first_sample_seconds(model))
-    data_info = {"root": str(data), "split": config.split, "entries": len(run.test)}
+    data_info = {"root": str(data), "split": config.split, "entries": len(run.test),
+                 "evaluator": getattr(evaluator, "source", "bundled")}
     machine = {"platform": platform.platform(), "python": platform.python_version(), "torch": torch.__version__,
                "threads": torch.get_num_threads(), "gpu": torch.cuda.is_available(), "cpu": host.describe()}
     return EvalResults(config, _model_info(loaded), data_info, table1, table2, response, timing, walls, machine,

@@ -413,6 +413,16 @@ def _timing_md(timing: dict[str, Any]) -> list[str]:
     return lines
 
 
+def _few_entries(results: Any) -> str:
+    """A warning when the split is smaller than a replication's draws: entries repeat, and the text metrics (R
+    precision's batches of 32, FID, Diversity) are not comparable with a full split's."""
+    entries, samples = results.data["entries"], results.config.samples
+    if entries >= samples:
+        return ""
+    return (f"; **fewer than the {samples} samples a replication draws, so entries repeat and R-precision, FID and "
+            f"Diversity are not comparable with a full split's**")
+
+
 def guidance_used(results: Any, info: dict[str, Any] | None = None) -> float:
     """The guidance scale a model's rows sampled with: the run's, else the model's default (``info``: that model's
     entry, default the evaluated one; results written before models had a default sampled with MDM's 2.5)."""
@@ -462,9 +472,13 @@ def write_report(results: EvalResults, out_dir: str | Path, command: str = "simd
              f"{'**quick mode** (ddim50 only, few alphas and seeds)' if cfg.quick_mode else 'full sizes'}, "
              f"{cfg.samples} samples x {cfg.replications} replication(s) per Table 1 row.",
              f"Data: the `{results.data['split']}` split of `{results.data['root']}` ({results.data['entries']} "
-             "captioned entries), scored with the bundled text-motion evaluator (T2M architecture trained on the "
-             "built-in library): its numbers compare rows of this page with each other, **not** with the paper's "
-             "HumanML3D numbers quoted in italics, which use the official evaluator and data.", "",
+             f"captioned entries){_few_entries(results)}, scored with " + (
+                 "the bundled text-motion evaluator (T2M architecture trained on the built-in library): its numbers "
+                 "compare rows of this page with each other, **not** with the paper's HumanML3D numbers quoted in "
+                 "italics, which use the official evaluator and data."
+                 if results.data.get("evaluator", "bundled") == "bundled" else
+                 f"the evaluator `{results.data['evaluator']}` (T2M architecture; the paper's rows in italics are "
+                 f"comparable only if it is the official one and the data is HumanML3D's)."), "",
              f"Model: d {model['backbone']['latent_dim']}, {model['backbone']['num_layers']} layers, text "
              f"{model['backbone']['text_encoder']}; adapters: "
              f"{model['adapters']['sim_encoder'] + ', default alpha ' + format(model['default_alpha'], 'g') if model['adapters'] else 'none'}"

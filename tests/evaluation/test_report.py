@@ -131,6 +131,19 @@ def test_results_json_round_trips_to_the_same_page(report, tmp_path):
     assert page == path.read_text()
 
 
+def test_the_page_names_its_evaluator_and_warns_of_a_split_smaller_than_a_draw(report, tmp_path):
+    import dataclasses
+
+    results, path = report
+    page = path.read_text()
+    assert "the bundled text-motion evaluator" in page and results.data["evaluator"] == "bundled"
+    assert "entries repeat" not in page  # the tiny library's test split holds a full draw
+    small = dataclasses.replace(results, data={**results.data, "entries": 2, "evaluator": "/t2m/finest.tar"})
+    page = write_report(small, tmp_path).read_text()
+    assert "(2 captioned entries); **fewer than the 32 samples a replication draws, so entries repeat" in page
+    assert "the evaluator `/t2m/finest.tar`" in page and "the bundled text-motion evaluator" not in page
+
+
 def test_a_timing_where_simdiff_beats_its_own_backbone_proves_no_speed_target(report):
     """SimDiff runs the backbone's network plus adapters: timed faster than the backbone, the machine was busier
     while the backbone ran, and neither a met nor a missed verdict may come of it."""
