@@ -5,6 +5,7 @@ import argparse
 import json
 import logging
 import sys
+from pathlib import Path
 
 from simdiff.cli.arguments import positive_int
 
@@ -65,7 +66,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--num-workers", type=int, default=0)
     p.add_argument("--threads", type=positive_int, help="torch CPU threads")
     p.add_argument("--resume", action="store_true",
-                   help="continue from OUT/train_state.pt (with the options the run was started with)")
+                   help="continue from OUT/train_state.pt, with the run's own mode and network options for any not "
+                        "given (options given must match them)")
     p.add_argument("--overwrite", action="store_true", help="start again in an OUT that holds a run")
     g = p.add_argument_group("backbone (new backbones only)")
     g.add_argument("--text-encoder", choices=("all-minilm-l6-v2", "clip-vit-b32"), default="all-minilm-l6-v2")
@@ -90,9 +92,54 @@ def build_parser() -> argparse.ArgumentParser:
     return p
 
 
+#: Options that shape the network, and where the run's model.json keeps them: --resume takes each one not given.
+_SHAPE_OPTIONS = {"latent_dim": ("backbone", "latent_dim"), "layers": ("backbone", "num_layers"),
+                  "ff_size": ("backbone", "ff_size"), "heads": ("backbone", "num_heads"),
+                  "dropout": ("backbone", "dropout"), "cond_mask_prob": ("backbone", "cond_mask_prob"),
+                  "mask_frames": ("backbone", "mask_frames"), "text_encoder": ("backbone", "text_encoder"),
+                  "diffusion_steps": ("schedule", "num_timesteps"), "sim_encoder": ("adapters", "sim_encoder"),
+                  "placement": ("adapters", "placement")}
+
+
+def _given(argv: list[str]) -> set[str]:
+    """The options written on the command line (not left at their defaults)."""
+    parser = build_parser()
+    for action in parser._actions:
+        action.default = argparse.SUPPRESS
+    return set(vars(parser.parse_args(argv)))
+
+
+def resumed_options(argv: list[str], args: argparse.Namespace) -> dict[str, object]:
+    """With --resume, the run's own options (mode, network shape, the backbone it started from) for each one not
+    given now, read from OUT/model.json and OUT/adapters.json; {} when there is no run to resume."""
+    side = Path(args.out) / "model.json"
+    if not args.resume or not side.is_file():
+        return {}
+    saved = json.loads(side.read_text())
+    config, given = saved.get("config", {}), _given(argv)
+    found: dict[str, object] = {"mode": saved.get("meta", {}).get("mode")}
+    for option, (section, key) in _SHAPE_OPTIONS.items():
+        found[option] = (config.get(section) or {}).get(key)
+    adapters = Path(args.out) / "adapters.json"
+    if found["mode"] == "adapters" and adapters.is_file():  # its backbone path is relative to that file
+        backbone = json.loads(adapters.read_text()).get("backbone", {}).get("path")
+        found["init_from"] = str((adapters.parent / backbone).resolve()) if backbone else None
+    return {k: v for k, v in found.items() if v is not None and k not in given and getattr(args, k) != v}
+
+
 def main(argv: list[str] | None = None) -> int:
+    argv = sys.argv[1:] if argv is None else list(argv)
     args = build_parser().parse_args(argv)
     logging.basicConfig(level=logging.INFO, format="%(asctime)s %(levelname)s %(name)s: %(message)s")
+    try:
+        restored = resumed_options(argv, args)
+    except (OSError, ValueError) as exc:
+        print(f"simdiff-train: --resume: cannot read {args.out}'s model.json ({exc})", file=sys.stderr)
+        return 2
+    if restored:
+        logging.getLogger("simdiff.train").info("resume: the run's own %s", ", ".join(
+            f"--{k.replace('_', '-')} {v}" for k, v in restored.items()))
+        args = argparse.Namespace(**{**vars(args), **restored})
     import torch
 
     from simdiff.diffusion import ScheduleConfig

@@ -267,3 +267,18 @@ def test_cli_threads_and_interrupt(capsys, monkeypatch, tiny_dataset, tmp_path):
     monkeypatch.setattr(simdiff.train, "train", interrupted)
     assert main(["--data", str(tiny_dataset), "--out", str(tmp_path / "o")]) == 130
     assert "--resume" in capsys.readouterr().err
+
+
+def test_cli_resume_takes_the_runs_own_shape(tiny_dataset, tmp_path, caplog):
+    from simdiff.cli.train import main
+
+    out = tmp_path / "run"
+    common = ["--data", str(tiny_dataset), "--out", str(out), "--batch-size", "2", "--pad-to", "batch",
+              "--min-frames", "24", "--log-every", "1"]
+    shape = ["--latent-dim", "32", "--ff-size", "64", "--layers", "2", "--heads", "2", "--diffusion-steps", "100"]
+    assert main(common + shape + ["--steps", "2"]) == 0
+    with caplog.at_level("INFO", logger="simdiff.train"):
+        assert main(common + ["--steps", "3", "--resume"]) == 0  # as the help's example: no size options
+    assert "the run's own --latent-dim 32" in caplog.text
+    assert torch.load(out / "train_state.pt", weights_only=True)["step"] == 3
+    assert main(common + ["--steps", "4", "--resume", "--layers", "3"]) == 2  # given, and not the run's: refused
