@@ -37,6 +37,12 @@ def _num(x: float | None, digits: int = 3) -> str:
     return f"{x:.{digits}f}"
 
 
+def _ratio(x: float | None, digits: int) -> str:
+    """A ratio as "1.4x", or "n/a" (never "n/ax") when there is none (a backbone-only model has no SimDiff time)."""
+    number = _num(x, digits)
+    return number if number == "n/a" else number + "x"
+
+
 def _est(e: Estimate | dict | None, digits: int = 3) -> str:
     if e is None:
         return "n/a"
@@ -409,7 +415,7 @@ def _timing_md(timing: dict[str, Any]) -> list[str]:
         r = timing["ratios"][sampler]
         label = sampler + (" (extrapolated)" if sampler == "ddpm1000" else "")
         lines.append(f"| {label} | {t['backbone']:.2f} | {_num(t.get('simdiff'), 2)} | {t['physdiff']:.2f} | "
-                     f"**{_num(r.get('physdiff/simdiff'), 1)}x** | {_num(r.get('simdiff/backbone'), 2)}x |")
+                     f"**{_ratio(r.get('physdiff/simdiff'), 1)}** | {_ratio(r.get('simdiff/backbone'), 2)} |")
     return lines
 
 

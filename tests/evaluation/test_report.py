@@ -511,3 +511,12 @@ def test_cli_model_without_stats_takes_them_from_the_option_or_the_data(tmp_path
 
     with pytest.raises(MissingAssetError, match="normalisation stats"):
         _model(argparse.Namespace(model=str(path), stats_dir=None, data=str(tmp_path / "none")), log)
+
+
+def test_a_missing_timing_ratio_reads_n_a():
+    from simdiff.evaluation.report import _timing_md
+
+    timing = {"per_sample_s": {"ddim50": {"backbone": 1.0, "simdiff": None, "physdiff": 12.0}},
+              "ratios": {"ddim50": {"physdiff/simdiff": None, "simdiff/backbone": None}}}
+    row = _timing_md(timing)[-1]
+    assert "**n/a** | n/a |" in row and "n/ax" not in row
