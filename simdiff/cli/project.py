@@ -113,11 +113,11 @@ def prepare_out(out: Path, overwrite: bool = False) -> None:
     if earlier and not overwrite:
         raise ExportError(f"--out {str(out)!r}: already holds {', '.join(earlier)} from an earlier run; pass "
                           f"--overwrite to replace them, or choose another folder")
+    folders = [n for n in earlier if (out / n).is_dir() and not (out / n).is_symlink()]
+    if folders:  # checked before anything is removed
+        raise ExportError(f"--out {str(out)!r}: {folders[0]} is a folder; remove it or choose another folder")
     for name in earlier:
-        target = out / name
-        if target.is_dir() and not target.is_symlink():
-            raise ExportError(f"--out {str(out)!r}: {name} is a folder; remove it or choose another folder")
-        target.unlink()
+        (out / name).unlink()
     out.mkdir(parents=True, exist_ok=True)
 
 
