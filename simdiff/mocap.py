@@ -203,6 +203,11 @@ def _up_axis(path: str, up_axis: str | None, joints: np.ndarray) -> str:
                            f"up_axis='y' or 'z'")
 
 
+def _z_up_to_y_up(joints: np.ndarray) -> np.ndarray:
+    """Right-handed Z-up -> Y-up: (x, y, z) -> (x, z, -y)."""
+    return np.stack([joints[..., 0], joints[..., 2], -joints[..., 1]], -1)
+
+
 def _array_up(path: str, up_axis: str | None, joints: np.ndarray) -> tuple[np.ndarray, str]:
     """Joint arrays are documented Y-up; ``up_axis='z'`` converts one that is not. Left to the default, an array
     whose ankle-to-neck direction points along +Z is refused rather than simulated lying on the floor."""
@@ -217,7 +222,7 @@ def _array_up(path: str, up_axis: str | None, joints: np.ndarray) -> tuple[np.nd
                                    f"--up-axis z) to convert it, or up_axis='y' if it really lies along Z")
         return joints, "y"
     up = _up_axis(path, up_axis, joints)
-    return (np.stack([joints[..., 0], joints[..., 2], -joints[..., 1]], -1) if up == "z" else joints), up
+    return (_z_up_to_y_up(joints) if up == "z" else joints), up
 
 
 def _sample_times(path: str, frames: int, fps: float, method: str) -> tuple[np.ndarray, np.ndarray]:
@@ -275,8 +280,8 @@ def _load_bvh(path: str, resample: str, units: str | float | None, up_axis: str 
     scale, unit_name = _unit_scale(path, units, joints)
     joints = joints * scale
     up = _up_axis(path, up_axis, joints)
-    if up == "z":  # right-handed Z-up -> Y-up: (x, y, z) -> (x, z, -y)
-        joints = np.stack([joints[..., 0], joints[..., 2], -joints[..., 1]], -1)
+    if up == "z":
+        joints = _z_up_to_y_up(joints)
     meta = {"source": path, "format": "bvh", "source_fps": fps, "name_map": family, "units": unit_name,
             "units_scale": scale, "up_axis": up, "resample": resample}
     return _finish(path, joints, canonical, meta=meta)
