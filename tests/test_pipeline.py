@@ -151,6 +151,19 @@ def test_export_cli_from_flags_and_refusing_to_overwrite(models, tmp_path, capsy
     assert export_cli.main([]) == 2
 
 
+def test_export_cli_no_verify_also_drops_simulated_exports(models, tmp_path, caplog):
+    # examples/requests/earth_verify_sim.json asks for export_simulated, which needs the replay --no-verify skips.
+    req = tmp_path / "sim.json"
+    req.write_text(json.dumps({"prompt": "a person walks", **FAST, "formats": ["bvh"], "verify": True,
+                               "export_simulated": True}))
+    with caplog.at_level("WARNING", logger="simdiff.export"):
+        assert export_cli.main([str(req), "--no-verify", "--out", str(tmp_path / "out"), "--models", str(models),
+                                "--model", NAME]) == 0
+    assert "sim: --no-verify: no simulated exports" in caplog.text
+    result = json.loads((tmp_path / "out" / "sim" / "result.json").read_text())
+    assert result["request"]["verify"] is False and result["request"]["export_simulated"] is False
+
+
 def test_export_cli_names_prompts_without_ascii_words_apart():
     assert export_cli._slug("A person jumps!") == "a-person-jumps"
     ids = {export_cli._slug(p) for p in ("人がジャンプする", "人が歩く", "человек прыгает")}

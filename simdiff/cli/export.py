@@ -71,7 +71,8 @@ def build_parser() -> argparse.ArgumentParser:
     g.add_argument("--formats", type=lambda s: [f.strip() for f in s.split(",") if f.strip()],
                    help="comma-separated: usd, usdc, usdz, bvh, npz, preview (default usd,bvh,npz)")
     g.add_argument("--verify", action=argparse.BooleanOptionalAction, default=None,
-                   help="replay in MuJoCo and report (default on)")
+                   help="replay in MuJoCo and report (default on); --no-verify also drops a request's simulated "
+                        "exports, which need the replay")
     g.add_argument("--name", help="output base name (one request only)")
     g.add_argument("--model", help="a bundled model name or one in --models")
     g.add_argument("--overwrite", action="store_true", default=None, help="replace an existing OUT/<id>/")
@@ -203,6 +204,10 @@ def main(argv: Sequence[str] | None = None) -> int:
     seen: set[str] = set()
     for job in jobs:
         if isinstance(job.obj, dict):
+            if extra.get("verify") is False and job.obj.get("export_simulated"):
+                # --no-verify was asked for the whole batch: a request's simulated exports go with its verification
+                logging.getLogger("simdiff.export").warning("%s: --no-verify: no simulated exports", job.job_id)
+                job.obj = {**job.obj, "export_simulated": False}
             job.obj = {**job.obj, **extra}
         if job.job_id in seen:
             job.error = f"job id {job.job_id!r} appears twice in this batch"
