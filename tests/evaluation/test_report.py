@@ -520,3 +520,10 @@ def test_a_missing_timing_ratio_reads_n_a():
               "ratios": {"ddim50": {"physdiff/simdiff": None, "simdiff/backbone": None}}}
     row = _timing_md(timing)[-1]
     assert "**n/a** | n/a |" in row and "n/ax" not in row
+
+
+def test_cli_says_how_to_make_the_default_data(tmp_path, capsys):
+    from simdiff.cli.eval import main
+
+    assert main(["--quick", "--data", str(tmp_path / "datasets" / "library"), "--out", str(tmp_path / "r")]) == 2
+    assert "simdiff-dataset library --out" in capsys.readouterr().err
