@@ -118,11 +118,6 @@ def main(argv: list[str] | None = None) -> int:
         except ValueError:
             print(f"simdiff-eval: --alphas: expected comma-separated numbers, got {args.alphas!r}", file=sys.stderr)
             return 2
-    if not args.from_results and not Path(args.data).is_dir():
-        print(f"simdiff-eval: --data {args.data}: no such dataset folder; make the built-in library with "
-              f"`simdiff-dataset library --out {args.data}` (about a minute) or pass --data a HumanML3D-format folder",
-              file=sys.stderr)
-        return 2
     try:
         out = args.out or ("docs/eval/quick" if args.quick else "docs/eval/full")
         parts = Path(out) / PARTS_DIR

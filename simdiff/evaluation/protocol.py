@@ -39,7 +39,7 @@ import numpy as np
 import torch
 
 from simdiff import host
-from simdiff.errors import ConfigError, SimDiffError
+from simdiff.errors import ConfigError, DatasetError, SimDiffError
 from simdiff.evaluation import environment_response as er
 from simdiff.evaluation import text_motion as tm
 from simdiff.evaluation.physics_metrics import physics_metrics
@@ -951,6 +951,7 @@ def run_evaluation(model: Any = None, data: str | Path = "datasets/library", con
     if categorical is not None:
         variant = _loaded(categorical)
         _check_categorical(loaded, variant)
+    _check_data(data)
     if evaluator is None:
         from simdiff.evaluation.evaluator import load_evaluator
 
@@ -975,6 +976,7 @@ def measure_response(model: Any = None, data: str | Path = "datasets/library", c
     so the numbers equal that report's; about a minute at full sizes with two workers, against the report's
     hour, for comparing adapter checkpoints (``examples/recipes/compare_response.py``)."""
     _check_workers(workers)
+    _check_data(data)
     config = config or EvalConfig.full()
     loaded = _loaded(model)
     with _pool(loaded, config, workers) as pool:
@@ -987,6 +989,14 @@ def _loaded(model: Any) -> Any:
     from simdiff.generation import LoadedModel, load_model
 
     return model if isinstance(model, LoadedModel) else load_model(model)
+
+
+def _check_data(data: str | Path) -> None:
+    """The evaluation's dataset folder exists; the default one, the built-in library, is made by one command."""
+    if not Path(data).is_dir():
+        raise DatasetError(f"data: no such dataset folder {str(data)!r}; make the built-in library with "
+                           f"`simdiff-dataset library --out {data}` (about a minute), or pass a HumanML3D-format "
+                           f"folder (simdiff-eval --data)")
 
 
 def _check_workers(workers: Any) -> None:
