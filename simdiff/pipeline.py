@@ -296,16 +296,22 @@ def _bvh_error_mm(motion: Any) -> float:
 
 
 def _export(fmt: str, motion: Any, path: Path, request: Request) -> None:
+    export_motion(fmt, motion, path, fps=request.fps, up_axis=request.up_axis, units=request.units)
+
+
+def export_motion(fmt: str, motion: Any, path: Path, *, fps: int | None = None, up_axis: str = "Y",
+                  units: str = "m") -> None:
+    """Write ``motion`` in one of FORMATS with a request's export settings (also ``simdiff-project``'s)."""
     import exporters
 
     if fmt not in FORMATS:
         raise ExportError(f"request.formats: unknown format {fmt!r}; expected one of {', '.join(FORMATS)}")
     if fmt in ("usd", "usdc", "usdz"):  # the suffix picks the USD flavour
-        exporters.write_usd(motion, path, fps=request.fps, up_axis=request.up_axis, units=request.units)
+        exporters.write_usd(motion, path, fps=fps, up_axis=up_axis, units=units)
     elif fmt == "bvh":  # BVH is Y-up by convention: up_axis applies to USD only
-        exporters.write_bvh(motion, path, fps=request.fps, scale=BVH_SCALE[request.units])
+        exporters.write_bvh(motion, path, fps=fps, scale=BVH_SCALE[units])
     elif fmt == "npz":  # NPZ keeps the motion's own frame and metres (its keys say so)
-        exporters.write_npz(motion, path, fps=request.fps)
+        exporters.write_npz(motion, path, fps=fps)
     else:
         exporters.write_preview(motion, path)
 

@@ -15,6 +15,7 @@ import sys
 from pathlib import Path
 from typing import Any, Sequence
 
+from exporters.resample import EXPORT_FPS
 from simdiff.atomic_file import write_json_atomic
 from simdiff.cli.arguments import attach_negative_values, seed_value, wind_pair
 
@@ -25,8 +26,9 @@ examples:
   simdiff-project take.npy --fps 60 --up-axis z --out checked       # a 60 fps Z-up joint array
   simdiff-project results.npy --sample 2 --formats npz --out mdm    # clip 2 of an MDM results.npy, NPZ only
 
-The outputs are at 20 fps, Y up, in metres, in the frame the motion was loaded in (a BVH is put on the floor,
-at the origin, facing +Z, unless --source-frame); report.json's "input" says what was read and how.
+The outputs are at 20 fps, Y up, in metres (--out-fps, --out-units, --out-up-axis change that, as a request's
+fps, units and up_axis do), in the frame the motion was loaded in (a BVH is put on the floor, at the origin,
+facing +Z, unless --source-frame); report.json's "input" says what was read and how.
 
 Exit status: 0 when the body performed the motion: it succeeded (PHC criterion) on Earth in still air, or it
 tracked it (no fall, pose kept) under any other gravity or wind, where the global path is meant to change;
@@ -91,6 +93,10 @@ def build_parser() -> argparse.ArgumentParser:
                      help="BVH: keep the take's own position and heading (Y up, metres) instead of putting it at the "
                           "origin facing +Z, so the result overlays the take")
     p.add_argument("--formats", type=_formats, default=FORMATS, help="comma list of npz,bvh,usd (default all)")
+    dst = p.add_argument_group("writing the simulated motion (as a request's fps, units and up_axis)")
+    dst.add_argument("--out-fps", type=int, choices=EXPORT_FPS, help="frame rate of the files (default 20)")
+    dst.add_argument("--out-units", choices=("m", "cm"), default="m", help="USD and BVH lengths (NPZ stays in m)")
+    dst.add_argument("--out-up-axis", choices=("Y", "Z"), default="Y", help="USD up axis (BVH is Y-up)")
     p.add_argument("--stats-dir", type=Path, help="folder with Mean.npy/Std.npy for d_l2 (default: raw features)")
     p.add_argument("--no-filmstrip", action="store_true", help="skip filmstrip.png")
     p.add_argument("--allow-failure", action="store_true", help="exit 0 even when the projection failed")
@@ -146,7 +152,8 @@ def project_file(path: Path, out: Path, *, gravity: float = -9.81, wind: tuple[f
                  friction: float = 1.0, mode: str = "quality", seed: int = 0, formats: Sequence[str] = FORMATS,
                  stats_dir: Path | None = None, filmstrip: bool = True, retime_flights: bool = False,
                  source_fps: float | None = None, up_axis: str | None = None, units: str | float | None = None,
-                 sample: int = 0, overwrite: bool = False, source_frame: bool = False) -> dict[str, Any]:
+                 sample: int = 0, overwrite: bool = False, source_frame: bool = False, out_fps: int | None = None,
+                 out_units: str = "m", out_up_axis: str = "Y") -> dict[str, Any]:
     """The library call behind the CLI: load, simulate, write outputs into ``out``; returns the report dict.
 
     Everything that can be checked is checked before the simulation (environment, seed, the file, ``out``). When
@@ -177,11 +184,11 @@ def project_file(path: Path, out: Path, *, gravity: float = -9.81, wind: tuple[f
                                meta={**motion.meta, "physics": {"source": str(path), "mode": mode,
                                                                 "retime_flights": retime_flights}})
         if formats:
-            import exporters
+            from simdiff.pipeline import export_motion
 
             for name in formats:
                 target = out / f"simulated.{name if name != 'usd' else 'usda'}"
-                getattr(exporters, f"write_{name}")(moved, target)
+                export_motion(name, moved, target, fps=out_fps, up_axis=out_up_axis, units=out_units)
                 written.append(target.name)
         if filmstrip:
             from simdiff.physics.filmstrip import write_filmstrip
@@ -192,8 +199,10 @@ def project_file(path: Path, out: Path, *, gravity: float = -9.81, wind: tuple[f
     read = {k: v for k, v in motion.meta.items() if k != "source"}
     read["placed"] = ("at the origin on the floor, facing +Z" if motion.meta.get("format") == "bvh" and not source_frame
                       else "as in the file")
+    frame = (f"{out_fps or 20} fps; lengths in {'centimetres' if out_units == 'cm' else 'metres'} (NPZ: metres); "
+             f"{out_up_axis} up in USD, Y up in BVH and NPZ; the frame the motion was loaded in")
     report = {"input": {"path": str(path), **read, "frames_at_20fps": int(motion.num_frames)},
-              "outputs": written, "output_frame": "Y up, metres, 20 fps, the frame the motion was loaded in",
+              "outputs": written, "output_frame": frame,
               **result.to_dict()}
     report["performed"] = judged(report)
     write_json_atomic(out / "report.json", _strict_json(json.loads(json.dumps(report, default=str))))
@@ -211,7 +220,8 @@ def main(argv: Sequence[str] | None = None) -> int:
                               mode=args.mode, seed=args.seed, formats=args.formats, stats_dir=args.stats_dir,
                               filmstrip=not args.no_filmstrip, retime_flights=args.retime_flights,
                               source_fps=args.fps, up_axis=args.up_axis, units=args.units, sample=args.sample,
-                              overwrite=args.overwrite, source_frame=args.source_frame)
+                              overwrite=args.overwrite, source_frame=args.source_frame, out_fps=args.out_fps,
+                              out_units=args.out_units, out_up_axis=args.out_up_axis)
     except (SimDiffError, OSError) as exc:
         print(f"simdiff-project: {exc}", file=sys.stderr)
         return 2

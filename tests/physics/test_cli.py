@@ -144,3 +144,22 @@ def test_a_bvh_take_keeps_its_own_place_with_source_frame(tmp_path):
         simulated = npz["joints"]
     assert np.linalg.norm(simulated[1, 0, [0, 2]] - raw[1, 0, [0, 2]]) < 0.1  # where the take starts, not the origin
     assert np.linalg.norm(raw[1, 0, [0, 2]]) > 0.5
+
+
+def test_the_files_take_a_requests_export_settings(short_clip, tmp_path):
+    out = tmp_path / "cm30"
+    assert main([str(short_clip), "--mode", "fast", "--formats", "npz,bvh,usd", "--no-filmstrip", "--allow-failure",
+                 "--out-fps", "30", "--out-units", "cm", "--out-up-axis", "Z", "--out", str(out)]) == 0
+    bvh = (out / "simulated.bvh").read_text()
+    assert "Frame Time: 0.0333333" in bvh
+    with np.load(out / "simulated.npz") as npz:
+        assert float(npz["fps"]) == 30.0 and np.abs(npz["joints"][..., 1]).max() < 3.0  # NPZ stays in metres
+    first_frame = [float(v) for v in bvh.split("Frame Time:", 1)[1].splitlines()[1].split()]
+    assert 50.0 < first_frame[1] < 150.0  # the root's Y position in centimetres: a pelvis about 90 cm up
+    from pxr import Usd, UsdGeom
+
+    stage = Usd.Stage.Open(str(out / "simulated.usda"))
+    assert UsdGeom.GetStageUpAxis(stage) == "Z" and UsdGeom.GetStageMetersPerUnit(stage) == 0.01
+    assert "30 fps" in json.loads((out / "report.json").read_text())["output_frame"]
+    with pytest.raises(SystemExit):
+        main([str(short_clip), "--out-fps", "29", "--out", str(tmp_path / "x")])
