@@ -127,16 +127,6 @@ def prepare_out(out: Path, overwrite: bool = False) -> None:
     out.mkdir(parents=True, exist_ok=True)
 
 
-def judged(report: dict[str, Any]) -> bool:
-    """The verdict that applies: success on Earth in still air, tracked in any other environment (where the global
-    path is meant to leave the recording's)."""
-    from simdiff.physics.environment import EARTH_GRAVITY
-
-    env = report["environment"]
-    earth = env["gravity"] == EARTH_GRAVITY and not any(env["wind"])
-    return bool(report["success"] if earth else report["tracked"])
-
-
 def _strict_json(value: Any) -> Any:
     """NaN and inf -> None, so report.json is strict JSON any parser reads."""
     if isinstance(value, float):
@@ -204,7 +194,7 @@ def project_file(path: Path, out: Path, *, gravity: float = -9.81, wind: tuple[f
     report = {"input": {"path": str(path), **read, "frames_at_20fps": int(motion.num_frames)},
               "outputs": written, "output_frame": frame,
               **result.to_dict()}
-    report["performed"] = judged(report)
+    report["performed"] = env.performed(result.success, result.tracked)
     write_json_atomic(out / "report.json", _strict_json(json.loads(json.dumps(report, default=str))))
     return report
 

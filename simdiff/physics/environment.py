@@ -105,5 +105,15 @@ class Environment:
         """|g_z| relative to Earth's, the factor the controller scales its effort limits with."""
         return abs(self.gravity) / abs(EARTH_GRAVITY)
 
+    @property
+    def recorded(self) -> bool:
+        """Earth's gravity in still air, as every recording was made: there ``success`` (the global path kept) is
+        the verdict; anywhere else ``tracked`` is, since the path is meant to change."""
+        return self.gravity == EARTH_GRAVITY and not any(self.wind)
+
+    def performed(self, success: bool, tracked: bool) -> bool:
+        """Whether a projection performed the motion by the verdict that applies here (see ``recorded``)."""
+        return bool(success if self.recorded else tracked)
+
     def to_dict(self) -> dict[str, Any]:
         return {"gravity": self.gravity, "wind": list(self.wind), "friction": self.friction, "timestep": self.timestep}

@@ -49,3 +49,12 @@ def test_frame_map_is_a_proper_rotation_and_round_trips():
     # Y up -> Z up; facing +Z -> MuJoCo +X (forward); body's left +X -> MuJoCo +Y (left).
     np.testing.assert_allclose(basis, [[0, 1, 0], [0, 0, 1], [1, 0, 0]])
     np.testing.assert_allclose(from_mujoco(gravity_vector(-9.81)), [0.0, -9.81, 0.0])
+
+
+def test_the_verdict_that_applies_follows_the_environment():
+    from simdiff.physics import Environment
+
+    assert Environment().recorded and Environment().performed(success=True, tracked=True)
+    assert not Environment().performed(success=False, tracked=True)  # on Earth the path must be kept too
+    for env in (Environment(gravity=-1.62), Environment(wind=(0.0, 3.0))):
+        assert not env.recorded and env.performed(success=False, tracked=True)
